@@ -1,0 +1,79 @@
+"""The seam between discretizations and mechanics: a set of integration points.
+
+FEM and EFG differ only in how nodal parameters become fields at points; both fill
+this contract and everything downstream (material, assembly, contact, solver) sees
+nothing else.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class PointSet:
+    """Integration points with the shape functions of the nodes they see.
+
+    Fields at a point follow ``u(x_p) = sum_i N[p, i] * u[nodes[p, i]]``.
+
+    Attributes
+    ----------
+    R, Z : (n,) reference coordinates of the points (mm).
+    weight : (n,) integration weight including the revolution, 2*pi*R*dA for volume
+        points and 2*pi*R*ds for boundary points (mm^3 and mm^2).
+    nodes : (n, k) node ids. Rows are padded with a valid id and ``N = 0``.
+        Consecutive points of one cell (or facet) share the same row, which lets the
+        assembly sum them before scattering (see ``group``).
+    N, dN_dR, dN_dZ : (n, k) shape functions and their reference gradients.
+    cell : (n,) background cell (volume sets) or boundary facet (boundary sets).
+    group : number of consecutive points that share one row of ``nodes``.
+    normal : (n, 2) outward unit reference normal (boundary sets only).
+    """
+
+    R: np.ndarray
+    Z: np.ndarray
+    weight: np.ndarray
+    nodes: np.ndarray
+    N: np.ndarray
+    dN_dR: np.ndarray
+    dN_dZ: np.ndarray
+    cell: np.ndarray
+    group: int = 1
+    normal: np.ndarray | None = None
+
+    def __post_init__(self) -> None:
+        n, k = self.nodes.shape
+        for name in ("N", "dN_dR", "dN_dZ"):
+            if getattr(self, name).shape != (n, k):
+                raise ValueError(f"PointSet.{name} must have shape {(n, k)}")
+        for name in ("R", "Z", "weight", "cell"):
+            if getattr(self, name).shape != (n,):
+                raise ValueError(f"PointSet.{name} must have shape {(n,)}")
+        if n % self.group:
+            raise ValueError("PointSet: the number of points is not a multiple of group")
+
+    @property
+    def size(self) -> int:
+        return self.nodes.shape[0]
+
+    @property
+    def X(self) -> np.ndarray:
+        """(n, 2) reference coordinates."""
+        return np.column_stack([self.R, self.Z])
+
+    def interpolate(self, u: np.ndarray) -> np.ndarray:
+        """Displacement at the points, (n, 2), from the nodal vector ``u`` (2*nnodes,).
+
+        .. math:: u_h(x_p) = \\sum_i N_i(x_p)\\, u_i
+        """
+        uu = u.reshape(-1, 2)[self.nodes]  # (n, k, 2)
+        return np.einsum("pk,pkc->pc", self.N, uu)
+
+    def subset(self, mask: np.ndarray) -> "PointSet":
+        """The points where ``mask`` is true, with ``group`` reset to 1."""
+        pick = lambda a: None if a is None else a[mask]  # noqa: E731
+        return PointSet(self.R[mask], self.Z[mask], self.weight[mask], self.nodes[mask],
+                        self.N[mask], self.dN_dR[mask], self.dN_dZ[mask], self.cell[mask],
+                        1, pick(self.normal))
