@@ -1,0 +1,306 @@
+"""Load stepping, Newton's method, cutback and augmented-Lagrangian loops.
+
+The global problem is R(u, t) = f_int(u) + sum_terms f_term(u, t) = 0 on the free DOFs,
+with essential conditions either eliminated (interpolating methods: FEM) or imposed by
+boundary terms (EFG). State (material, multipliers, friction history) is committed only
+when a step has converged; a failed step leaves no trace.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from dataclasses import dataclass, field
+from typing import Callable, Protocol
+
+import numpy as np
+import scipy.sparse as sp
+
+from .assembly import Assembly, PointOperator
+from .discretization import Discretization
+from .linsolve import LinearSolver
+from .material.base import Material, MaterialState
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class SolverSettings:
+    """Load stepping and Newton settings (see the case file's [loading] and [solver])."""
+
+    steps: int = 20             # initial number of increments over t in [0, 1]
+    adaptive: bool = True       # grow after easy steps, cut back on failure
+    outputs: int = 10           # field snapshots at t = k/outputs (steps land on them)
+    max_steps: int = 2000       # converged steps before giving up
+    min_step: float = 1e-6      # smallest increment of t before the run stops
+    growth: float = 1.5         # increment growth after an easy step
+    cutback: float = 0.5        # increment factor after a failed step
+    easy_iterations: int = 5    # a step that needed at most this many iterations is easy
+    tol: float = 1e-6           # residual norm relative to the reaction norm
+    max_iter: int = 25
+    line_search: bool = True
+    linear_solver: str = "auto"
+    max_augmentations: int = 20
+
+
+class StepFailed(Exception):
+    """A step could not be completed; the reason says which check failed and where."""
+
+
+class Term(Protocol):
+    """A boundary contribution (contact, constraint, pressure) through a point operator.
+
+    ``evaluate`` returns the point force s (n, c) and its derivative C (n, c, c) with
+    respect to the operator's point quantities y, so that the term adds
+    ``sum_p w_p D_p^T s_p`` to the residual and ``sum_p w_p D_p^T C_p D_p`` to the tangent.
+    """
+
+    name: str
+    operator: PointOperator
+
+    def evaluate(self, y: np.ndarray, t: float) -> tuple[np.ndarray, np.ndarray]: ...
+
+    def augment(self, y: np.ndarray, t: float) -> bool: ...
+
+    def commit(self) -> None: ...
+
+    def rollback(self) -> None: ...
+
+    def reaction(self) -> np.ndarray: ...
+
+
+@dataclass
+class Problem:
+    """A discretized boundary value problem.
+
+    fixed_dofs / fixed_values: DOFs eliminated with u = t * fixed_values (FEM only).
+    terms: boundary terms (contact, EBC by augmented Lagrangian, pressure).
+    monitor: maps (solver) -> (displacement, force) for the load-displacement curve.
+    """
+
+    disc: Discretization
+    material: Material
+    fixed_dofs: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
+    fixed_values: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    terms: list = field(default_factory=list)
+    monitor: Callable | None = None
+
+
+@dataclass
+class StepRecord:
+    """What the solver reports after each converged step."""
+
+    step: int
+    t: float
+    dt: float
+    iterations: int
+    residuals: list[float]
+    displacement: float
+    force: float
+    output: bool
+
+
+class Solver:
+    """Newton's method with adaptive load stepping for one :class:`Problem`."""
+
+    def __init__(self, problem: Problem, settings: SolverSettings = SolverSettings()):
+        self.problem = problem
+        self.settings = settings
+        disc = problem.disc
+        self.ndofs = disc.ndofs
+        self.volume = PointOperator.deformation_gradient(disc.volume)
+        ops = {"volume": self.volume}
+        ops.update({term.name: term.operator for term in problem.terms})
+        self.assembly = Assembly(self.ndofs, ops)
+        self.linear = LinearSolver(settings.linear_solver)
+        free = np.ones(self.ndofs, dtype=bool)
+        free[problem.fixed_dofs] = False
+        self.free = np.flatnonzero(free)
+        self.u = np.zeros(self.ndofs)
+        self.du_last = np.zeros(self.ndofs)   # last converged increment (predictor)
+        self.dt_last = 0.0
+        self.t = 0.0
+        self.dt = 1.0 / settings.steps
+        self.step = 0
+        self.total_iterations = 0
+        self.state: MaterialState = problem.material.initial_state(disc.volume.size)
+        self.trial: MaterialState | None = None
+        self.f_int = np.zeros(self.ndofs)
+        self.history: list[StepRecord] = []
+
+    # --- residual and tangent -------------------------------------------------------
+    def _evaluate(self, u: np.ndarray, t: float):
+        """Residual, tangent and the reaction norm at (u, t); raises StepFailed."""
+        F = self.volume.apply(u)
+        J = (F[:, 0] * F[:, 3] - F[:, 1] * F[:, 2]) * F[:, 4]
+        if not np.all(J > 0):
+            i = int(np.argmin(J))
+            pts = self.problem.disc.volume
+            raise StepFailed(f"inverted cell: J = {J[i]:.3g} <= 0 at point {i} "
+                             f"(R = {pts.R[i]:.4g}, Z = {pts.Z[i]:.4g})")
+        upd = self.problem.material.update(F, self.state, tangent=True)
+        if np.any(upd.failed):
+            i = int(np.flatnonzero(upd.failed)[0])
+            pts = self.problem.disc.volume
+            raise StepFailed(f"return mapping failed at {int(upd.failed.sum())} points "
+                             f"(first: point {i}, R = {pts.R[i]:.4g}, Z = {pts.Z[i]:.4g})")
+        vectors, matrices = {}, {"volume": upd.A}
+        for term in self.problem.terms:
+            vectors[term.name], matrices[term.name] = term.evaluate(term.operator.apply(u), t)
+        f_int = self.assembly.vector({"volume": upd.P})
+        f_ext = self.assembly.vector(vectors)  # what the boundary terms apply, as -forces
+        R = f_int + f_ext
+        K = self.assembly.matrix(matrices)
+        ref = max(np.linalg.norm(f_int[self.problem.fixed_dofs]), np.linalg.norm(f_ext),
+                  self._force_floor)
+        return R, K, upd, ref, f_int
+
+    @property
+    def _force_floor(self) -> float:
+        """A force far below any meaningful load: E(rho0) * (reference volume)^(2/3) * 1e-12."""
+        if not hasattr(self, "_floor"):
+            pts = self.problem.disc.volume
+            E = float(np.max(self.problem.material.youngs_modulus(np.ones(1) * 1.0)))
+            self._floor = 1e-12 * E * pts.weight.sum() ** (2 / 3)
+        return self._floor
+
+    # --- one Newton solve -----------------------------------------------------------
+    def _newton(self, u: np.ndarray, t: float):
+        s = self.settings
+        residuals: list[float] = []
+        R, K, upd, ref, f_int = self._evaluate(u, t)
+        free = self.free
+        for it in range(s.max_iter + 1):
+            rn = np.linalg.norm(R[free])
+            residuals.append(rn / ref)
+            if not np.isfinite(rn):
+                raise StepFailed("the residual is not finite")
+            if rn <= s.tol * ref:
+                return u, upd, f_int, it, residuals
+            if it == s.max_iter:
+                break
+            if it > 3 and residuals[-1] > 1e3 * residuals[0]:
+                raise StepFailed(f"Newton diverged (|R|/ref = {residuals[-1]:.3g})")
+            Kff = K[free][:, free]
+            try:
+                du = np.zeros_like(u)
+                du[free] = -self.linear.solve(Kff, R[free])
+            except np.linalg.LinAlgError as err:
+                raise StepFailed(f"linear solve failed: {err}") from None
+            alpha = 1.0
+            for _ in range(5 if s.line_search else 1):
+                try:
+                    trial = self._evaluate(u + alpha * du, t)
+                except StepFailed:
+                    if not s.line_search:
+                        raise
+                    alpha *= 0.5
+                    continue
+                if not s.line_search or np.linalg.norm(trial[0][free]) < (1 - 1e-4 * alpha) * rn \
+                        or alpha < 0.1:
+                    break
+                alpha *= 0.5
+            else:
+                raise StepFailed("line search found no admissible point")
+            u = u + alpha * du
+            R, K, upd, ref, f_int = trial
+            log.debug("    it %2d  |R|/ref %.3e  alpha %.2f", it + 1, rn / ref, alpha)
+        raise StepFailed(f"Newton did not converge in {s.max_iter} iterations "
+                         f"(|R|/ref = {residuals[-1]:.3g}, tol {s.tol:g})")
+
+    # --- one load step --------------------------------------------------------------
+    def _try_step(self, t_new: float, dt: float):
+        p = self.problem
+        u = self.u.copy()
+        if self.dt_last > 0:
+            u += self.du_last * (dt / self.dt_last)  # linear predictor
+        u[p.fixed_dofs] = t_new * p.fixed_values
+        iterations = 0
+        residuals: list[float] = []
+        for _ in range(self.settings.max_augmentations):
+            u, upd, f_int, its, res = self._newton(u, t_new)
+            iterations += its
+            residuals += res
+            satisfied = True
+            for term in p.terms:
+                satisfied &= term.augment(term.operator.apply(u), t_new)
+            if satisfied:
+                return u, upd, f_int, iterations, residuals
+        raise StepFailed(f"augmented Lagrangian not satisfied after "
+                         f"{self.settings.max_augmentations} augmentations")
+
+    def _commit(self, u, upd, f_int, dt):
+        self.du_last = u - self.u
+        self.dt_last = dt
+        self.u = u
+        self.state = upd.state
+        self.f_int = f_int
+        for term in self.problem.terms:
+            term.commit()
+
+    def run(self, callback: Callable[[StepRecord], None] | None = None) -> tuple[str, str]:
+        """Step from the current t to 1. Returns (status, reason): status is
+        "finished" or "stopped"; the state up to the last converged step is kept."""
+        s = self.settings
+        outputs = np.linspace(0.0, 1.0, s.outputs + 1)[1:]
+        while self.t < 1.0 - 1e-12:
+            if self.step >= s.max_steps:
+                return "stopped", f"max_steps = {s.max_steps} reached at t = {self.t:.6g}"
+            next_out = outputs[np.searchsorted(outputs, self.t + 1e-12)]
+            dt = min(self.dt, next_out - self.t)
+            t_new = next_out if abs(self.t + dt - next_out) < 1e-12 else self.t + dt
+            try:
+                u, upd, f_int, its, res = self._try_step(t_new, dt)
+            except StepFailed as err:
+                for term in self.problem.terms:
+                    term.rollback()
+                if not s.adaptive or dt * s.cutback < s.min_step:
+                    return "stopped", (f"step {self.step + 1} at t = {t_new:.6g} "
+                                       f"(dt = {dt:.3g}) failed: {err}")
+                log.info("step %d  t=%.5f  dt=%.3g failed (%s); cutting back",
+                         self.step + 1, t_new, dt, err)
+                self.dt = dt * s.cutback
+                continue
+            self._commit(u, upd, f_int, dt)
+            self.t = t_new
+            self.step += 1
+            self.total_iterations += its
+            disp, force = self.problem.monitor(self) if self.problem.monitor else (np.nan, np.nan)
+            rec = StepRecord(self.step, t_new, dt, its, res, disp, force,
+                             output=bool(np.isclose(t_new, next_out)))
+            self.history.append(rec)
+            log.info("step %4d  t=%.5f  dt=%.3g  it=%2d  |R|/ref: %s", rec.step, t_new, dt, its,
+                     " ".join(f"{r:.1e}" for r in res))
+            if callback:
+                callback(rec)
+            if s.adaptive and its <= s.easy_iterations:
+                self.dt = dt * s.growth
+            elif s.adaptive:
+                self.dt = dt
+        return "finished", "reached t = 1"
+
+    # --- restart --------------------------------------------------------------------
+    def checkpoint(self) -> dict:
+        """Everything needed to resume from the last converged step."""
+        out = {"u": self.u, "du_last": self.du_last, "dt_last": self.dt_last, "t": self.t,
+               "dt": self.dt, "step": self.step, "total_iterations": self.total_iterations}
+        for k, v in vars(self.state).items():
+            out[f"state.{k}"] = v
+        for term in self.problem.terms:
+            for k, v in getattr(term, "checkpoint", lambda: {})().items():
+                out[f"{term.name}.{k}"] = v
+        return out
+
+    def restore(self, data: dict) -> None:
+        self.u = np.array(data["u"])
+        self.du_last = np.array(data["du_last"])
+        for k in ("dt_last", "t", "dt"):
+            setattr(self, k, float(data[k]))
+        self.step = int(data["step"])
+        self.total_iterations = int(data["total_iterations"])
+        self.state = MaterialState(**{k: np.array(data[f"state.{k}"]) for k in vars(self.state)})
+        for term in self.problem.terms:
+            prefix = f"{term.name}."
+            part = {k[len(prefix):]: np.array(v) for k, v in data.items() if k.startswith(prefix)}
+            if part and hasattr(term, "restore"):
+                term.restore(part)
