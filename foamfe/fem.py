@@ -74,7 +74,7 @@ def dof_permutation(basis, mesh: Mesh6) -> np.ndarray:
 
 def _basis_arrays(basis) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(nelems, nq, 6) values and global gradients of the local P2 functions."""
-    N = np.stack([b[0].value for b in basis.basis], axis=-1)
+    N = np.stack([np.asarray(b[0]) for b in basis.basis], axis=-1)
     g = np.stack([b[0].grad for b in basis.basis], axis=-1)  # (2, nelems, nq, 6)
     return N, g[0], g[1]
 
