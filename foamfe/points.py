@@ -77,3 +77,32 @@ class PointSet:
         return PointSet(self.R[mask], self.Z[mask], self.weight[mask], self.nodes[mask],
                         self.N[mask], self.dN_dR[mask], self.dN_dZ[mask], self.cell[mask],
                         1, pick(self.normal))
+
+
+def concatenate(sets: list[PointSet]) -> PointSet:
+    """One point set from several (rows padded to a common width with N = 0).
+
+    The result keeps ``group`` only if all sets share it."""
+    k = max(s.nodes.shape[1] for s in sets)
+
+    def pad(a: np.ndarray, fill_from_first: bool) -> np.ndarray:
+        extra = k - a.shape[1]
+        if extra == 0:
+            return a
+        fill = np.repeat(a[:, :1], extra, axis=1) if fill_from_first else np.zeros((len(a), extra))
+        return np.hstack([a, fill])
+
+    groups = {s.group for s in sets}
+    normals = [s.normal for s in sets]
+    return PointSet(
+        R=np.concatenate([s.R for s in sets]),
+        Z=np.concatenate([s.Z for s in sets]),
+        weight=np.concatenate([s.weight for s in sets]),
+        nodes=np.vstack([pad(s.nodes, True) for s in sets]),
+        N=np.vstack([pad(s.N, False) for s in sets]),
+        dN_dR=np.vstack([pad(s.dN_dR, False) for s in sets]),
+        dN_dZ=np.vstack([pad(s.dN_dZ, False) for s in sets]),
+        cell=np.concatenate([s.cell for s in sets]),
+        group=groups.pop() if len(groups) == 1 else 1,
+        normal=None if any(n is None for n in normals) else np.vstack(normals),
+    )
