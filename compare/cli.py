@@ -1,0 +1,206 @@
+"""The command line: ``python -m compare run|plot|bench|stability|material``.
+
+Exit status: 0 ok, 1 the run stopped early (partial results stay on disk), 2 invalid
+input — reported as one line ``error: <file>: <field>: <what>; allowed: <what>`` on
+stderr, never a traceback. Heavy modules are imported inside the handlers so that
+``--help`` is fast.
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import sys
+from pathlib import Path
+
+log = logging.getLogger("compare")
+
+EXIT_OK, EXIT_STOPPED, EXIT_INPUT = 0, 1, 2
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse with one-line usage errors (exit 2)."""
+
+    def error(self, message: str):  # noqa: D401 - argparse API
+        self.exit(EXIT_INPUT, f"error: {self.prog}: {message} (see {self.prog} --help)\n")
+
+
+class _StderrHandler(logging.StreamHandler):
+    """Writes to the *current* sys.stderr (so redirection and capture keep working)."""
+
+    @property
+    def stream(self):
+        return sys.stderr
+
+    @stream.setter
+    def stream(self, value):
+        pass
+
+
+class _Format(logging.Formatter):
+    """Plain messages; warnings and errors prefixed ``warning:`` / ``error:``."""
+
+    def format(self, record: logging.LogRecord) -> str:
+        text = super().format(record)
+        if record.levelno >= logging.WARNING:
+            text = f"{record.levelname.lower()}: {text}"
+        return text
+
+
+def configure_logging(quiet: bool = False) -> None:
+    """INFO (WARNING with ``--quiet``) to stderr; idempotent."""
+    root = logging.getLogger()
+    if not any(isinstance(h, _StderrHandler) for h in root.handlers):
+        handler = _StderrHandler()
+        handler.setFormatter(_Format("%(message)s"))
+        root.addHandler(handler)
+    root.setLevel(logging.WARNING if quiet else logging.INFO)
+
+
+def _input_error(field: str, message: str, allowed: str = ""):
+    from foamfe.case import CaseError
+
+    return CaseError("<command line>", field, message, allowed)
+
+
+def _out_dir(args, case) -> Path:
+    return Path(args.out) if args.out else Path("results") / case.case.name
+
+
+def cmd_run(args) -> int:
+    """Validate the case (with --set overrides), then ``compare.run.run_case``."""
+    from foamfe.case import load_case
+
+    case = load_case(args.case, args.set or [])
+    restart = None
+    if args.restart is not None:
+        restart = Path(args.restart)
+        if not restart.is_dir():
+            raise _input_error("--restart", f"{str(restart)!r} is not a directory",
+                               "the results directory of an earlier run")
+    from compare.run import run_case
+
+    methods = ["fem", "efg"] if args.method == "both" else [args.method]
+    return int(run_case(case, methods=methods, out=_out_dir(args, case), quiet=args.quiet,
+                        restart=restart))
+
+
+def cmd_plot(args) -> int:
+    """Figures of a finished run: ``compare.plots.plot_run(DIR)``."""
+    out = Path(args.dir)
+    if not out.is_dir():
+        raise _input_error("DIR", f"{str(out)!r} is not a directory", "a results directory")
+    from compare.plots import plot_run
+
+    result = plot_run(out)
+    return result if isinstance(result, int) else EXIT_OK
+
+
+def cmd_bench(args) -> int:
+    """Work-precision and timing studies: ``compare.bench.main(quick, out)``."""
+    from compare.bench import main as bench_main
+
+    result = bench_main(args.quick, Path(args.out) if args.out else None)
+    return result if isinstance(result, int) else EXIT_OK
+
+
+def cmd_stability(args) -> int:
+    """Numerical stress tests: ``compare.stability.main(out)``."""
+    from compare.stability import main as stability_main
+
+    result = stability_main(Path(args.out) if args.out else None)
+    return result if isinstance(result, int) else EXIT_OK
+
+
+def cmd_material(args) -> int:
+    """Single-point material path: ``compare.material_cmd.run_material``."""
+    import math
+
+    from foamfe.case import load_case
+
+    case = load_case(args.case, args.set or [])
+    if not math.isfinite(args.strain) or args.strain == 0.0:
+        raise _input_error("--strain", f"{args.strain!r}", "a finite nonzero number "
+                           "(negative = compression for uniaxial and hydrostatic)")
+    if args.steps < 1:
+        raise _input_error("--steps", f"{args.steps}", "an integer >= 1")
+    from compare.material_cmd import run_material
+
+    try:
+        run_material(case, args.path, args.strain, steps=args.steps, out=_out_dir(args, case))
+    except RuntimeError as e:  # the material point failed along the path
+        log.error("material path stopped: %s", e)
+        return EXIT_STOPPED
+    return EXIT_OK
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The argparse parser of ``python -m compare``."""
+    common = argparse.ArgumentParser(add_help=False)
+    common.add_argument("--quiet", action="store_true", help="log warnings only")
+    sets = argparse.ArgumentParser(add_help=False)
+    sets.add_argument("--set", action="append", metavar="SECTION.KEY=VALUE",
+                      help="override a case value (TOML value; repeatable), e.g. "
+                           "--set mesh.size=1.25 --set boundary.1.uz=-2")
+
+    parser = _Parser(prog="python -m compare",
+                     description="FEM and EFG on identical DOFs for crushable polymeric foams.")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
+    sub.required = True
+
+    p = sub.add_parser("run", parents=[common, sets], help="run a case file",
+                       description="Run CASE with FEM, EFG or both; results in --out.")
+    p.add_argument("case", metavar="CASE", help="TOML case file")
+    p.add_argument("--method", choices=("fem", "efg", "both"), default="both")
+    p.add_argument("--out", metavar="DIR", help="results directory (default results/<name>)")
+    p.add_argument("--restart", metavar="DIR", help="continue from the checkpoint in DIR")
+    p.set_defaults(func=cmd_run)
+
+    p = sub.add_parser("plot", parents=[common], help="figures from a finished run")
+    p.add_argument("dir", metavar="DIR", help="results directory of a run")
+    p.set_defaults(func=cmd_plot)
+
+    p = sub.add_parser("bench", parents=[common], help="work-precision and timing studies")
+    p.add_argument("--quick", action="store_true", help="small meshes only")
+    p.add_argument("--out", metavar="DIR", help="output directory")
+    p.set_defaults(func=cmd_bench)
+
+    p = sub.add_parser("stability", parents=[common], help="numerical stress tests")
+    p.add_argument("--out", metavar="DIR", help="output directory")
+    p.set_defaults(func=cmd_stability)
+
+    p = sub.add_parser("material", parents=[common, sets], help="single-point material path",
+                       description="Drive the material of CASE along a homogeneous path; "
+                                   "writes DIR/material.csv and DIR/material.png.")
+    p.add_argument("case", metavar="CASE", help="TOML case file (its [material] is used)")
+    p.add_argument("--path", choices=("uniaxial", "hydrostatic", "shear"), required=True,
+                   help="uniaxial stress, F = lambda I, or simple shear")
+    p.add_argument("--strain", type=float, required=True,
+                   help="final ln(lambda_z), ln(lambda) or shear gamma (negative = compression)")
+    p.add_argument("--steps", type=int, default=100, help="increments (default 100)")
+    p.add_argument("--out", metavar="DIR", help="output directory (default results/<name>)")
+    p.set_defaults(func=cmd_material)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point; returns the exit status (never raises for invalid input)."""
+    try:
+        args = build_parser().parse_args(argv)
+    except SystemExit as e:  # --help (0) or a usage error (2)
+        return int(e.code or 0) if not isinstance(e.code, str) else EXIT_INPUT
+    configure_logging(getattr(args, "quiet", False))
+    from foamfe.case import CaseError
+
+    try:
+        return args.func(args)
+    except CaseError as e:
+        log.error("%s", e)
+        return EXIT_INPUT
+    except KeyboardInterrupt:
+        log.error("interrupted")
+        return 130
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())
