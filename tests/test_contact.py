@@ -9,7 +9,7 @@ import pytest
 
 import foamfe.contact.laws as laws
 from foamfe.contact import (ContactPair, Plate, Polyline, Punch, SlipHistory, Sphere,
-                            assemble, auto_penalty, contact_response, facet_size)
+                            auto_penalty, contact_response, facet_size)
 from foamfe.geometry import cylinder
 from foamfe.points import PointSet
 
@@ -352,6 +352,12 @@ def test_pair_commit_and_rollback():
     pair.commit(r)
     np.testing.assert_allclose(pair.lam, 1.0)
     assert np.isfinite(pair.history.xi).all()
+    saved = pair.checkpoint()
+    other = ContactPair(pair.obstacle, pts, 100.0, 10.0)
+    other.restore(saved)
+    np.testing.assert_array_equal(other.lam, pair.lam)
+    np.testing.assert_array_equal(other.history.xi, pair.history.xi)
+    np.testing.assert_array_equal(other.evaluate(u, 0.0).f, pair.evaluate(u, 0.0).f)
 
 
 def test_auto_penalty():

@@ -89,7 +89,7 @@ class ContactPair:
         return assemble(self.points, response, ndofs)
 
     def augment(self, response: ContactResponse, tol_gap: float,
-                tol_lambda: float = 1e-3) -> bool:
+                tol_lambda: float | None = 1e-3) -> bool:
         """After a converged Newton solve: True if the augmentation has converged,
         otherwise update the multipliers (``lambda_N <- t_N``) and return False."""
         if augmentation_converged(response, self.lam, tol_gap, tol_lambda):
@@ -107,3 +107,15 @@ class ContactPair:
         """Back to the last committed state (after a failed step)."""
         self.lam = self._committed[0].copy()
         self.history = self._committed[1].copy()
+
+    def checkpoint(self) -> dict:
+        """The committed state as plain arrays (for restart files)."""
+        lam, hist = self._committed
+        return {"lam": lam.copy(), "xi": hist.xi.copy(), "t_T": hist.t_T.copy()}
+
+    def restore(self, data: dict) -> None:
+        """Resume from :meth:`checkpoint` data."""
+        self._committed = (np.array(data["lam"], dtype=float),
+                           SlipHistory(np.array(data["xi"], dtype=float),
+                                       np.array(data["t_T"], dtype=float)))
+        self.rollback()

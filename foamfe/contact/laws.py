@@ -209,16 +209,18 @@ def update_multipliers(response: ContactResponse) -> np.ndarray:
 
 
 def augmentation_converged(response: ContactResponse, lam_N, tol_gap: float,
-                           tol_lambda: float = 1e-3) -> bool:
+                           tol_lambda: float | None = 1e-3) -> bool:
     """True when the penetration is at most ``tol_gap`` (mm) and the multipliers
-    changed by at most ``tol_lambda`` relative to the largest normal traction:
+    changed by at most ``tol_lambda`` relative to the largest normal traction
+    (``tol_lambda = None``: the penetration test alone):
 
     .. math:: \\max(-g) \\le tol_{gap}, \\quad
               \\max|t_N - \\lambda_N| \\le tol_\\lambda \\max(t_N)
     """
     change = np.max(np.abs(response.t_N - lam_N), initial=0.0)
     scale = np.max(response.t_N, initial=0.0)
-    ok = response.penetration <= tol_gap and change <= tol_lambda * scale
+    ok = response.penetration <= tol_gap and (
+        tol_lambda is None or change <= tol_lambda * scale)
     log.debug("contact augmentation: penetration %.3e mm, multiplier change %.3e MPa",
               response.penetration, change)
     return bool(ok)
