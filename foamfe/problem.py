@@ -74,11 +74,12 @@ def build_problem(case, disc: Discretization, material) -> Problem:
                 monitor = _term_monitor(term, None)
 
     if case.obstacle:
-        from .contact_term import contact_terms  # only cases with obstacles need it
+        from .contact.term import contact_terms  # only cases with obstacles need it
         cterms = contact_terms(case, disc, material, E0)
         terms = cterms + terms
         first = cterms[0]
-        monitor = _term_monitor(first, np.asarray(first.obstacle.displacement, float))
+        d = np.linalg.norm(first.obstacle.displacement)
+        monitor = lambda solver: (solver.t * float(d), first.load())  # noqa: E731
 
     dofs = np.array(sorted(fixed), dtype=np.int64)
     return Problem(disc, material, dofs, np.array([fixed[d] for d in dofs]), terms, monitor)

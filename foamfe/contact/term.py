@@ -1,0 +1,97 @@
+"""Obstacles as terms of the global problem (the solver's :class:`~foamfe.solver.Term`)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..assembly import PointOperator
+from ..points import concatenate
+from .assembly import ContactPair, facet_size
+from .laws import auto_penalty, contact_response
+from .obstacles import Plate, Polyline, Punch, Sphere
+
+
+def make_obstacle(cfg, index: int = 0):
+    """A rigid obstacle from an ``[[obstacle]]`` table of the case."""
+    common = dict(displacement=tuple(cfg.displacement), friction=cfg.friction,
+                  name=cfg.name or f"{cfg.kind}{index}")
+    if cfg.kind == "plate":
+        return Plate(cfg.point, cfg.normal, **common)
+    if cfg.kind == "sphere":
+        return Sphere(cfg.center, cfg.radius, **common)
+    if cfg.kind == "punch":
+        return Punch(cfg.radius, cfg.fillet, cfg.tip, **common)
+    if cfg.kind == "polyline":
+        return Polyline(cfg.points, side=cfg.side, **common)
+    raise ValueError(f"unknown obstacle kind {cfg.kind!r}")
+
+
+class ContactTerm:
+    """Unilateral contact with Coulomb friction of one obstacle against boundary points.
+
+    The body receives the traction f (augmented Lagrangian normal part, regularised
+    Coulomb tangential part, see :mod:`foamfe.contact.laws`), so the term adds
+    :math:`-\\sum_p w_p f_p \\cdot \\delta u_h(x_p)` to the residual and
+    :math:`-\\sum_p w_p N^T (\\partial f/\\partial x) N` to the tangent.
+    """
+
+    def __init__(self, name: str, obstacle, points, eps_N, eps_T, tol_gap: float):
+        self.name = name
+        self.obstacle = obstacle
+        self.pair = ContactPair(obstacle, points, eps_N, eps_T)
+        self.operator = PointOperator.displacement(points)
+        self.X = points.X
+        self.tol_gap = tol_gap
+        self.response = None
+
+    def evaluate(self, y: np.ndarray, t: float):
+        p = self.pair
+        self.response = contact_response(self.obstacle, self.X + y, t, p.lam, p.eps_N,
+                                         p.eps_T, p.history, p.points.weight)
+        return -self.response.f, -self.response.K
+
+    def augment(self, y: np.ndarray, t: float) -> bool:
+        return self.pair.augment(self.response, self.tol_gap)
+
+    def commit(self) -> None:
+        self.pair.commit(self.response)
+
+    def rollback(self) -> None:
+        self.pair.rollback()
+
+    def reaction(self) -> np.ndarray:
+        """(2,) total force the obstacle applies to the body (N, over 2*pi)."""
+        return -self.response.reaction if self.response is not None else np.zeros(2)
+
+    def load(self) -> float:
+        """The force on the body along the obstacle's motion (curve.csv ``force``)."""
+        return float(self.response.load) if self.response is not None else 0.0
+
+    def checkpoint(self) -> dict:
+        return self.pair.checkpoint()
+
+    def restore(self, data: dict) -> None:
+        self.pair.restore(data)
+
+
+def contact_terms(case, disc, material, E0: float) -> list[ContactTerm]:
+    """One term per obstacle, on the boundary points of every edge but the axis.
+
+    'auto' penalties: :func:`foamfe.contact.auto_penalty` with E = E(rho0) and h the
+    size of the boundary facet of each point.
+    """
+    names = [n for n in disc.boundary if n != "axis"]
+    points = concatenate([disc.boundary[n] for n in names])
+    h = np.concatenate([facet_size(disc.mesh, n)[disc.boundary[n].cell] for n in names])
+    eps_N, eps_T = auto_penalty(E0, h)
+    co = case.contact
+    if co.penalty_normal != "auto":
+        eps_N = np.full_like(h, float(co.penalty_normal))
+    if co.penalty_tangential != "auto":
+        eps_T = np.full_like(h, float(co.penalty_tangential))
+    terms = []
+    for i, cfg in enumerate(case.obstacle):
+        obs = make_obstacle(cfg, i)
+        terms.append(ContactTerm(f"contact{i}_{obs.name}", obs, points, eps_N, eps_T,
+                                 co.tol_gap))
+    return terms
