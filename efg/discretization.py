@@ -1,0 +1,222 @@
+"""The EFG discretization on the nodes and background cells of a TRI6 mesh.
+
+Nodes: exactly the mesh nodes (vertices and mid-edge nodes), two DOFs each, as in FEM.
+Integration: the FEM's 7-point rule on the same triangles and the 3-point Gauss rule on
+the named boundary edges. Shape functions are computed once (Total Lagrangian).
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass, field
+
+import numpy as np
+import scipy.sparse as sp
+
+from foamfe.discretization import Discretization
+from foamfe.geometry import Mesh6
+from foamfe.points import PointSet
+from foamfe.quadrature import edge_points, volume_points
+
+from .mls import BASES, exponents, mls_shape
+from .support import group_rows, support_radii
+from .weights import weight_function
+
+log = logging.getLogger(__name__)
+
+#: target number of (point, neighbour) entries per batch: big enough to amortise numpy
+#: call overhead, small enough to stay in cache
+CHUNK_ENTRIES = 60_000
+
+
+class EFGStabilityError(ValueError):
+    """An integration point has too few neighbours or an ill-conditioned moment matrix."""
+
+
+@dataclass
+class PointInfo:
+    """Stability data of one point set: per point neighbour count and cond(A)."""
+
+    count: np.ndarray
+    cond: np.ndarray
+    width: int  # padded row width k
+
+
+@dataclass
+class EFGInfo:
+    """What the set-up found, for the stability and cost studies.
+
+    Attributes
+    ----------
+    basis, weight, support_factor, max_condition : the settings used.
+    radii : (nn,) support radii r_I.
+    volume : PointInfo of the volume points.
+    boundary : edge name -> PointInfo.
+    nodes : PointInfo of the evaluation at the nodes (node_values).
+    """
+
+    basis: str
+    weight: str
+    support_factor: float
+    max_condition: float
+    radii: np.ndarray
+    volume: PointInfo
+    boundary: dict[str, PointInfo] = field(default_factory=dict)
+    nodes: PointInfo | None = None
+
+
+def _shape_rows(points: np.ndarray, group: int, nodes: np.ndarray, radii: np.ndarray,
+                degree: int, weight):
+    """Rows, shape functions, counts and cond(A) of all points (see ``mls_shape``)."""
+    rows, valid = group_rows(points, group, nodes, radii)
+    G, k = rows.shape
+    n = G * group
+    N, dR, dZ = (np.empty((n, k)) for _ in range(3))
+    count, cond = np.empty(n, dtype=np.intp), np.empty(n)
+    xg = points.reshape(G, group, 2)
+    step = max(1, CHUNK_ENTRIES // (group * k))
+    for a in range(0, G, step):
+        b = min(a + step, G)
+        sv = mls_shape(xg[a:b], nodes[rows[a:b]], radii[rows[a:b]], valid[a:b],
+                       degree, weight)
+        sl = slice(a * group, b * group)
+        N[sl], dR[sl], dZ[sl] = (x.reshape(-1, k) for x in (sv.N, sv.dN_dR, sv.dN_dZ))
+        count[sl], cond[sl] = sv.count.ravel(), sv.cond.ravel()
+    return np.repeat(rows, group, axis=0), N, dR, dZ, count, cond
+
+
+def _required_factor(x: np.ndarray, nodes: np.ndarray, rho: np.ndarray, factor: float,
+                     degree: int, weight, max_condition: float) -> float | None:
+    """Smallest support factor (steps of 0.05 above ``factor``) that makes point x stable."""
+    t = np.hypot(*(nodes - x).T) / np.where(rho > 0, rho, np.inf)
+    for s in np.arange(np.floor(factor / 0.05) * 0.05 + 0.05, 4.0001, 0.05):
+        near = np.flatnonzero(t < s)
+        if len(near) < len(exponents(degree)):
+            continue
+        sv = mls_shape(x[None, None], nodes[near][None], s * rho[near][None],
+                       np.ones((1, len(near)), bool), degree, weight)
+        if sv.cond[0, 0] <= max_condition:
+            return float(s)
+    return None
+
+
+def _check(label: str, points: np.ndarray, count: np.ndarray, cond: np.ndarray,
+           nodes: np.ndarray, radii: np.ndarray, factor: float, basis: str, weight,
+           max_condition: float) -> None:
+    """Raise EFGStabilityError naming the worst point of a set, and the fix."""
+    degree = BASES[basis]
+    m = len(exponents(degree))
+    bad = (count < m) | ~(cond <= max_condition)
+    if not bad.any():
+        return
+    idx = np.flatnonzero(bad)
+    p = int(idx[np.lexsort((-cond[idx], count[idx]))[0]])  # fewest neighbours first
+    R, Z = points[p]
+    s_req = _required_factor(points[p], nodes, radii / factor, factor, degree, weight,
+                             max_condition)
+    fix = (f"raise support_factor to at least {s_req:.2f}" if s_req is not None
+           else "raise support_factor")
+    if basis == "quadratic":
+        fix += " or use basis='linear' (needs only 3 neighbours)"
+    raise EFGStabilityError(
+        f"EFG unstable at {label} point {p} (R, Z) = ({R:.6g}, {Z:.6g}): it sees "
+        f"{count[p]} node(s), the {basis} basis needs at least {m}; cond(A) = "
+        f"{cond[p]:.3g} (max_condition {max_condition:.3g}). {len(idx)} of {len(count)} "
+        f"{label} points fail with support_factor {factor:g}. Fix: {fix}. Any "
+        f"support_factor > 1 puts every point inside the supports of all nodes of its "
+        f"cell, which always suffices.")
+
+
+def efg_discretization(mesh: Mesh6, basis: str = "quadratic", support_factor: float = 1.5,
+                       weight: str = "quartic", max_condition: float = 1e12,
+                       return_info: bool = False
+                       ) -> Discretization | tuple[Discretization, EFGInfo]:
+    """Element-Free Galerkin discretization on the nodes and cells of a TRI6 mesh.
+
+    Parameters
+    ----------
+    mesh : the TRI6 mesh; its nodes are the EFG nodes, its cells the background cells.
+    basis : "linear" (m = 3) or "quadratic" (m = 6) MLS basis.
+    support_factor : s in :math:`r_I = s \\max_{i \\in \\mathcal N(I)} \\|x_I - x_i\\|`.
+    weight : "quartic" (default) or "cubic" spline.
+    max_condition : largest accepted 1-norm condition number of the scaled A(x).
+    return_info : also return an :class:`EFGInfo` with counts and condition numbers.
+
+    Returns
+    -------
+    Discretization (method "efg", not interpolating, node_values = Φ_J(x_I)), and the
+    EFGInfo when ``return_info``.
+
+    Raises
+    ------
+    EFGStabilityError
+        When a volume, boundary or nodal evaluation point has fewer than m neighbours
+        or cond(A) > max_condition; the message names the point and the fix.
+    """
+    if basis not in BASES:
+        raise ValueError(f"EFG basis {basis!r} is not known; use one of {tuple(BASES)}")
+    if not support_factor > 0:
+        raise ValueError(f"EFG support_factor must be > 0, got {support_factor!r}")
+    wfun = weight_function(weight)
+    degree = BASES[basis]
+    nodes = np.asarray(mesh.nodes, dtype=float)
+    radii = support_radii(nodes, mesh.cells, support_factor)
+
+    def build(label, points, group):
+        out = _shape_rows(points, group, nodes, radii, degree, wfun)
+        _check(label, points, out[4], out[5], nodes, radii, support_factor, basis, wfun,
+               max_condition)
+        return out
+
+    X, wq, cell, _ = volume_points(nodes, mesh.cells)
+    rows, N, dR, dZ, count, cond = build("volume", X, 7)
+    volume = PointSet(X[:, 0].copy(), X[:, 1].copy(), wq, rows, N, dR, dZ, cell, group=7)
+    vinfo = PointInfo(count, cond, rows.shape[1])
+
+    boundary, binfo = {}, {}
+    for name, edges in mesh.edges.items():
+        Xe, we, edge, _, normal = edge_points(nodes, edges)
+        rows, N, dR, dZ, count, cond = build(f"boundary '{name}'", Xe, 3)
+        boundary[name] = PointSet(Xe[:, 0].copy(), Xe[:, 1].copy(), we, rows, N, dR, dZ,
+                                  edge, group=3, normal=normal)
+        binfo[name] = PointInfo(count, cond, rows.shape[1])
+
+    rows, N, _, _, count, cond = build("nodal", nodes, 1)
+    nn = len(nodes)
+    node_values = sp.csr_matrix((N.ravel(), (np.repeat(np.arange(nn), rows.shape[1]),
+                                             rows.ravel())), shape=(nn, nn))
+    node_values.eliminate_zeros()
+    ninfo = PointInfo(count, cond, rows.shape[1])
+
+    log.info("EFG %s basis, s = %g: %d volume points, %.1f neighbours per point "
+             "(row width %d), max cond(A) %.3g", basis, support_factor, len(X),
+             vinfo.count.mean(), vinfo.width, vinfo.cond.max())
+    disc = Discretization("efg", mesh, volume, boundary, interpolating=False,
+                          node_values=node_values)
+    if return_info:
+        return disc, EFGInfo(basis, weight, float(support_factor), float(max_condition),
+                             radii, vinfo, binfo, ninfo)
+    return disc
+
+
+def support_statistics(disc: Discretization) -> dict[str, float]:
+    """Cost figures of a discretization's volume point set.
+
+    Returns
+    -------
+    dict with ``points``, ``mean_neighbours`` and ``max_neighbours`` (entries with
+    N ≠ 0 per point), ``row_width`` (padded k), ``matrix_nnz`` (nonzeros of the
+    2-DOF-per-node stiffness pattern that the shared rows produce: node pairs of a
+    common row, times 4) and ``nnz_per_dof``.
+    """
+    vol = disc.volume
+    nz = (vol.N != 0).sum(axis=1)
+    rows = vol.nodes[::vol.group]
+    valid = (vol.N.reshape(-1, vol.group, vol.nodes.shape[1]) != 0).any(axis=1)
+    G, k = rows.shape
+    inc = sp.csr_matrix((np.ones(valid.sum()), (np.repeat(np.arange(G), k)[valid.ravel()],
+                                                rows[valid])), shape=(G, disc.nnodes))
+    pattern = (inc.T @ inc).tocsr()
+    return {"points": int(vol.size), "mean_neighbours": float(nz.mean()),
+            "max_neighbours": int(nz.max()), "row_width": int(k),
+            "matrix_nnz": int(4 * pattern.nnz), "nnz_per_dof": 4 * pattern.nnz / disc.ndofs}

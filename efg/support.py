@@ -1,0 +1,120 @@
+"""Nodal supports and the neighbour search (scipy KDTree).
+
+A *group* is a set of consecutive integration points that share one row of node ids:
+the 7 points of a background cell, the 3 Gauss points of a boundary edge, or a single
+point. A node belongs to a group's row when its support covers at least one point of
+the group (the union of the points' neighbour sets).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.spatial import KDTree
+
+
+def support_radii(nodes: np.ndarray, cells: np.ndarray, factor: float) -> np.ndarray:
+    """Support radius of every node.
+
+    .. math:: r_I = s \\cdot \\max_{i \\in \\mathcal{N}(I)} \\| x_I - x_i \\|
+
+    where :math:`\\mathcal{N}(I)` are the nodes of the cells that contain node I and
+    s is the influence (support) factor.
+
+    Parameters
+    ----------
+    nodes : (nn, 2) node coordinates.
+    cells : (nc, nen) node ids of the cells (any number of nodes per cell).
+    factor : the support factor s > 0.
+
+    Returns
+    -------
+    (nn,) support radii r_I (0 for nodes in no cell).
+    """
+    x = nodes[cells]  # (nc, nen, 2)
+    d = np.linalg.norm(x[:, :, None, :] - x[:, None, :, :], axis=-1).max(axis=2)
+    rho = np.zeros(len(nodes))
+    np.maximum.at(rho, cells.ravel(), d.ravel())
+    return factor * rho
+
+
+def group_rows(points: np.ndarray, group: int, nodes: np.ndarray, radii: np.ndarray
+               ) -> tuple[np.ndarray, np.ndarray]:
+    """Node ids whose supports cover at least one point of each group.
+
+    A node I is a neighbour of point x when :math:`\\|x - x_I\\| < r_I` (the weight
+    vanishes at the support boundary). Candidates come from one KDTree query of the
+    group centres against the nodes with the radius :math:`\\max r_I + \\max \\rho`
+    (:math:`\\rho` the centre-to-point radius of a group), a filter
+    :math:`\\|c - x_I\\| < r_I + \\rho`, then the exact test on every point.
+
+    Parameters
+    ----------
+    points : (G*group, 2) integration points, group by group.
+    group : points per group.
+    nodes : (nn, 2) node coordinates; radii : (nn,) support radii.
+
+    Returns
+    -------
+    rows : (G, k) node ids, ascending within a row, padded with the row's first id
+        (0 for a row without neighbours); k is the largest neighbour count.
+    valid : (G, k) True where ``rows`` holds a genuine neighbour.
+    """
+    xg = points.reshape(-1, group, 2)
+    G, nn = len(xg), len(nodes)
+    centre = xg.mean(axis=1)
+    rho = np.linalg.norm(xg - centre[:, None], axis=-1).max(axis=1)  # (G,)
+    gid, nid, dist = _candidates(centre, rho, nodes, radii)
+    # exact test where the group's disc straddles the support boundary; one
+    # point slot at a time so that every gather is one-dimensional
+    ri = radii[nid]
+    keep = dist < ri - rho[gid]
+    band = np.flatnonzero(~keep)
+    gb, r2 = gid[band], ri[band] ** 2
+    nR, nZ = nodes[nid[band], 0], nodes[nid[band], 1]
+    XR, XZ = np.ascontiguousarray(xg[..., 0].T), np.ascontiguousarray(xg[..., 1].T)
+    hit = np.zeros(len(band), dtype=bool)
+    for j in range(group):
+        a = XR[j][gb]
+        a -= nR
+        a *= a
+        b = XZ[j][gb]
+        b -= nZ
+        b *= b
+        a += b
+        hit |= a < r2
+    keep[band] = hit
+    key = np.sort(gid[keep] * nn + nid[keep])  # by group, then node id
+    gid, nid = key // nn, key % nn
+
+    n_per = np.bincount(gid, minlength=G)
+    k = max(int(n_per.max(initial=0)), 1)
+    start = np.concatenate([[0], np.cumsum(n_per)[:-1]])
+    pos = np.arange(len(gid)) - start[gid]
+    valid = np.zeros((G, k), dtype=bool)
+    valid[gid, pos] = True
+    rows = np.zeros((G, k), dtype=np.intp)
+    rows[gid, pos] = nid
+    rows = np.where(valid, rows, rows[:, :1])
+    return rows, valid
+
+
+def _candidates(centre: np.ndarray, rho: np.ndarray, nodes: np.ndarray,
+                radii: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Pairs (group, node) with :math:`d = \\|c_g - x_I\\| < r_I + \\rho_g`, and d."""
+    tree = KDTree(centre)
+    if radii.max() <= 2.0 * np.median(radii):
+        # near-uniform supports: one scalar-radius tree-tree query (C speed, no
+        # Python lists) costs less than per-node radii
+        pairs = tree.sparse_distance_matrix(KDTree(nodes), float(radii.max() + rho.max()),
+                                            output_type="ndarray")
+        gid, nid, dist = pairs["i"].astype(np.intp), pairs["j"].astype(np.intp), pairs["v"]
+    else:
+        # strongly graded supports: per-node radii keep the fine region's candidates few
+        hits = tree.query_ball_point(nodes, radii + rho.max(), return_sorted=False,
+                                     workers=-1)
+        counts = np.fromiter(map(len, hits), dtype=np.intp, count=len(nodes))
+        gid = np.concatenate(hits).astype(np.intp) if counts.sum() else np.zeros(0, np.intp)
+        nid = np.repeat(np.arange(len(nodes)), counts)
+        dist = np.hypot(*(centre[gid] - nodes[nid]).T)
+    near = dist < radii[nid] + rho[gid]
+    return gid[near], nid[near], dist[near]
