@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import math
 from pathlib import Path
 
 import numpy as np
@@ -51,9 +50,12 @@ def test_every_case_file_loads_round_trips_and_meshes(path):
     assert case_to_toml(again) == text  # the writer is a fixed point
     mesh = build_mesh(case)
     assert mesh.ndofs == case.mesh.estimated_dofs(case.geometry) <= case.mesh.max_dofs
-    # every node lies in the body outline (R within [inner, outer(Z)], 0 <= Z <= H)
+    # the mesh spans the body: 0 <= Z <= H, R up to the largest radius
     R, Z = mesh.nodes.T
-    assert Z.min() == pytest.approx(0.0, abs=1e-12) and Z.max() == pytest.approx(case.geometry.height)
+    g = case.geometry
+    assert Z.min() == pytest.approx(0.0, abs=1e-12) and Z.max() == pytest.approx(g.height)
+    assert R.max() == pytest.approx(max(r for r, _ in g.outline()))
+    assert R.min() == pytest.approx(min(r for r, _ in g.outline()), abs=1e-12)
 
 
 def test_presentation_cases_use_the_documented_material_reading():
