@@ -1,0 +1,409 @@
+"""Crushable foam (volumetric hardening) and Hencky elasticity at finite strain.
+
+Multiplicative split F = F^e F^p, Hencky law on b^e with density-dependent moduli,
+elliptic yield surface, non-associated flow and the exponential-map return of SPEC.md §1;
+axisymmetric (the hoop direction is always principal). All points are processed at once
+(in cache-sized chunks); elastic points skip the plastic work.
+
+Trial state. With G_n = F_n^-1 b^e_n F_n^-T (= C^p_n^-1, fixed during the step),
+b^e_tr = F G_n F^T (= f b^e_n f^T with f = F F_n^-1) and eps_tr = 1/2 ln b^e_tr.
+
+Consistent tangent. A = dP/dF with P = tau F^-T is obtained by the chain rule
+
+    d tau = (2G/g) dev(d eps) + I (a_v d eps_v + a_e n:d eps + a_eta d eta)
+            + s (b_v d eps_v + b_e n:d eps + b_eta d eta),
+    d eps = L : d b^e_tr,  d b^e_tr = dF G_n F^T + F G_n dF^T,
+    d eta = dE/E = -gamma dJ/J (0 where rho* = 1),
+    dP = d tau F^-T - P dF^T F^-T,
+
+where n = dev eps_tr/|dev eps_tr| and the scalar coefficients come from linearising the
+local equations (elastic: a_v = K, a_eta = K eps_v, b_eta = 1, the others 0).
+"""
+
+from __future__ import annotations
+
+import logging
+
+import numpy as np
+
+from .base import MaterialState, MaterialUpdate
+from .hardening import Hardening, analytic_hardening
+from .parameters import FoamParameters
+from .returnmap import solve_local
+from .tensors import exp2_sym2, log_sym2
+
+log = logging.getLogger(__name__)
+
+_SQRT6 = np.sqrt(6.0)
+_DELTA = np.array([1.0, 0.0, 1.0, 1.0])   # identity in (rr, rz, zz, tt)
+_IDENTITY_F = np.array([1.0, 0.0, 0.0, 1.0, 1.0])
+
+
+class CrushableFoam:
+    """Finite-strain crushable foam with volumetric hardening (implements ``Material``).
+
+    Parameters
+    ----------
+    params : FoamParameters
+    hardening : Hardening, default ``analytic_hardening(params)``.
+    chunk : points per vectorised block (keeps temporaries in cache).
+    yield_tol : a trial state is plastic when Phi_tr > yield_tol * p_c0^2.
+    max_iter : local Newton iterations.
+    substeps : numbers of substeps tried, in order, where the local solve fails.
+    """
+
+    elastic_only = False
+
+    def __init__(self, params: FoamParameters, hardening: Hardening | None = None, *,
+                 chunk: int = 8192, yield_tol: float = 1e-12, max_iter: int = 80,
+                 substeps: tuple[int, ...] = (4, 16)) -> None:
+        self.params = params
+        self.hardening = analytic_hardening(params) if hardening is None else hardening
+        self.chunk = int(chunk)
+        self.yield_tol = float(yield_tol)
+        self.max_iter = int(max_iter)
+        self.substeps = tuple(substeps)
+
+    # -- contract -------------------------------------------------------------------------
+    def initial_state(self, n: int) -> MaterialState:
+        """Undeformed, stress-free state: F = I, b^e = I, eps_v_p = 0, rho* = rho*_0."""
+        return MaterialState(
+            F=np.tile(_IDENTITY_F, (n, 1)),
+            be=np.tile(_DELTA, (n, 1)),
+            eps_v_p=np.zeros(n),
+            tau=np.zeros((n, 4)),
+            rho_rel=np.full(n, self.params.rho_rel),
+        )
+
+    def youngs_modulus(self, rho_rel: np.ndarray) -> np.ndarray:
+        """E(rho*) = c E_M (rho*)^gamma (MPa)."""
+        return self.params.youngs_modulus(rho_rel)
+
+    def yield_function(self, tau: np.ndarray, eps_v_p: np.ndarray) -> np.ndarray:
+        """Phi = q^2/alpha^2 + (p + p_t)(p - p_c(eps_v_p)) of Kirchhoff stresses (n, 4)."""
+        prm = self.params
+        tr = tau[:, 0] + tau[:, 2] + tau[:, 3]
+        p = -tr / 3.0
+        m = tr / 3.0
+        ss = (tau[:, 0] - m) ** 2 + (tau[:, 2] - m) ** 2 + (tau[:, 3] - m) ** 2 + 2 * tau[:, 1] ** 2
+        pc = self.hardening.p_c(eps_v_p) if not self.elastic_only else np.full(p.shape, prm.p_c0)
+        return 1.5 * ss / prm.alpha ** 2 + (p + prm.p_t) * (p - pc)
+
+    def update(self, F: np.ndarray, state: MaterialState, tangent: bool = True) -> MaterialUpdate:
+        """Stress, consistent tangent and trial state at F from the committed ``state``.
+
+        Pure: ``state`` is not modified. Points where the kinematics is inadmissible
+        (det F <= 0, F_TT <= 0, non-finite) or the return mapping fails even with
+        substepping are flagged in ``failed``; there the state is the committed one and
+        P, A are finite placeholders (trial elastic values, or zero).
+        """
+        F = np.asarray(F, dtype=float)
+        n = F.shape[0]
+        if F.shape != (n, 5):
+            raise ValueError(f"update: F must have shape (n, 5), got {F.shape}")
+        out = dict(P=np.empty((n, 5)), A=np.empty((n, 5, 5)) if tangent else None,
+                   be=np.empty((n, 4)), eps=np.empty(n), tau=np.empty((n, 4)), rho=np.empty(n),
+                   failed=np.zeros(n, bool), plastic=np.zeros(n, bool), local=np.zeros(n, bool))
+        for start in range(0, n, self.chunk):
+            sl = slice(start, min(start + self.chunk, n))
+            self._core(F[sl], state.F[sl], state.be[sl], state.eps_v_p[sl], tangent,
+                       {k: (v[sl] if v is not None else None) for k, v in out.items()})
+        retry = np.flatnonzero(out["local"])
+        if retry.size:
+            self._substep_fallback(F, state, retry, tangent, out)
+        failed = out["failed"]
+        new_F = F.copy()
+        if failed.any():  # failed points keep the committed state (finite by construction)
+            new_F[failed] = state.F[failed]
+            out["be"][failed] = state.be[failed]
+            out["eps"][failed] = state.eps_v_p[failed]
+            out["tau"][failed] = state.tau[failed]
+            out["rho"][failed] = state.rho_rel[failed]
+            log.debug("material update: %d of %d points failed", int(failed.sum()), n)
+        new_state = MaterialState(new_F, out["be"], out["eps"], out["tau"], out["rho"])
+        return MaterialUpdate(out["P"], out["A"], new_state, failed, out["plastic"])
+
+    # -- the computation on one block ----------------------------------------------------------
+    def _core(self, F, Fn, be_n, eps_n, tangent, out) -> None:
+        prm = self.params
+        bad = ~(np.isfinite(F).all(axis=1) & (F[:, 0] * F[:, 3] - F[:, 1] * F[:, 2] > 0) & (F[:, 4] > 0))
+        if bad.any():
+            F = F.copy()
+            F[bad] = _IDENTITY_F
+        F11, F12, F21, F22, F33 = F[:, 0], F[:, 1], F[:, 2], F[:, 3], F[:, 4]
+        j = F11 * F22 - F12 * F21
+
+        # G_n = F_n^-1 b^e_n F_n^-T
+        a11, a12, a21, a22 = Fn[:, 0], Fn[:, 1], Fn[:, 2], Fn[:, 3]
+        ijn = 1.0 / (a11 * a22 - a12 * a21)
+        i11, i12, i21, i22 = a22 * ijn, -a12 * ijn, -a21 * ijn, a11 * ijn
+        c11, c12, c22 = be_n[:, 0], be_n[:, 1], be_n[:, 2]
+        t11 = i11 * c11 + i12 * c12
+        t12 = i11 * c12 + i12 * c22
+        t21 = i21 * c11 + i22 * c12
+        t22 = i21 * c12 + i22 * c22
+        G11 = t11 * i11 + t12 * i12
+        G12 = t11 * i21 + t12 * i22
+        G22 = t21 * i21 + t22 * i22
+        G33 = be_n[:, 3] / (Fn[:, 4] * Fn[:, 4])
+        detG = (c11 * c22 - c12 * c12) * ijn * ijn
+
+        # trial b^e = F G F^T and its logarithm
+        M11 = F11 * G11 + F12 * G12
+        M12 = F11 * G12 + F12 * G22
+        M21 = F21 * G11 + F22 * G12
+        M22 = F21 * G12 + F22 * G22
+        b11 = M11 * F11 + M12 * F12
+        b12 = M11 * F21 + M12 * F22
+        b22 = M21 * F21 + M22 * F22
+        b33 = F33 * F33 * G33
+        res = log_sym2(b11, b12, b22, D=j * j * detG, derivative=tangent)
+        e11, e12, e22 = res[:3]
+        e33 = 0.5 * np.log(b33)
+
+        # density-dependent moduli
+        J = j * F33
+        rho = prm.rho_rel / J
+        unclamped = rho < 1.0
+        rho_s = np.minimum(rho, 1.0)
+        E = prm.c * prm.E_matrix * rho_s ** prm.gamma
+        K = E / (3.0 * (1.0 - 2.0 * prm.nu))
+        Gm = E / (2.0 * (1.0 + prm.nu))
+
+        ev = e11 + e22 + e33
+        m3 = ev / 3.0
+        d11, d22, d33, d12 = e11 - m3, e22 - m3, e33 - m3, e12
+        dd = d11 * d11 + d22 * d22 + d33 * d33 + 2.0 * d12 * d12
+        p_tr = -K * ev
+        q_tr = _SQRT6 * Gm * np.sqrt(dd)
+
+        p = p_tr.copy()
+        ginv = np.ones_like(p)
+        eps_new = eps_n.copy()
+        plastic = np.zeros(p.shape, bool)
+        local_fail = np.zeros(p.shape, bool)
+        sol = idx = None
+        if not self.elastic_only:
+            pc_n = self.hardening.p_c(eps_n)
+            phi = (q_tr * q_tr / prm.alpha ** 2 + (p_tr + prm.p_t) * (p_tr - pc_n)) / prm.p_c0 ** 2
+            trial_plastic = (phi > self.yield_tol) & ~bad
+            idx = np.flatnonzero(trial_plastic)
+            if idx.size:
+                sol = solve_local(p_tr[idx], q_tr[idx], K[idx], Gm[idx], eps_n[idx], prm,
+                                  self.hardening, max_iter=self.max_iter)
+                local_fail[idx[~sol.converged]] = True
+                ok = sol.converged
+                idx_ok = idx[ok]
+                plastic[idx_ok] = True
+                p[idx_ok] = sol.p[ok]
+                ginv[idx_ok] = 1.0 / sol.g[ok]
+                eps_new[idx_ok] = sol.eps_v_p[ok]
+
+        # stress
+        c2 = 2.0 * Gm * ginv
+        s11, s12, s22, s33 = c2 * d11, c2 * d12, c2 * d22, c2 * d33
+        tau = out["tau"]
+        tau[:, 0] = s11 - p
+        tau[:, 1] = s12
+        tau[:, 2] = s22 - p
+        tau[:, 3] = s33 - p
+        ij = 1.0 / j
+        W11, W12, W21, W22 = F22 * ij, -F21 * ij, -F12 * ij, F11 * ij   # F^-T
+        P = out["P"]
+        P[:, 0] = tau[:, 0] * W11 + s12 * W21
+        P[:, 1] = tau[:, 0] * W12 + s12 * W22
+        P[:, 2] = s12 * W11 + tau[:, 2] * W21
+        P[:, 3] = s12 * W12 + tau[:, 2] * W22
+        P[:, 4] = tau[:, 3] / F33
+
+        # new elastic left Cauchy-Green tensor: b_tr where elastic, exp(2 eps^e) where plastic
+        be = out["be"]
+        be[:, 0], be[:, 1], be[:, 2], be[:, 3] = b11, b12, b22, b33
+        if plastic.any():
+            k = np.flatnonzero(plastic)
+            gk = ginv[k]
+            em = -p[k] / (3.0 * K[k])
+            x11, x12, x22 = exp2_sym2(em + gk * d11[k], gk * d12[k], em + gk * d22[k])
+            be[k, 0], be[k, 1], be[k, 2] = x11, x12, x22
+            be[k, 3] = np.exp(2.0 * (em + gk * d33[k]))
+
+        out["eps"][:] = eps_new
+        out["rho"][:] = rho_s
+        out["plastic"][:] = plastic
+        out["local"][:] = local_fail
+        out["failed"][:] = bad | local_fail
+        if bad.any():
+            P[bad] = 0.0
+
+        if not tangent:
+            return
+        n = p.shape[0]
+        # scalar coefficients of d tau (elastic values, then the plastic points)
+        a_v = K.copy()
+        a_eta = K * ev
+        b_eta = np.ones(n)
+        a_e = b_v = b_e = None
+        if plastic.any():
+            ok = sol.converged
+            k = idx[ok]
+            a_e, b_v, b_e = np.zeros(n), np.zeros(n), np.zeros(n)
+            cf = self._plastic_coefficients(p_tr[k], q_tr[k], K[k], Gm[k], sol, ok)
+            a_v[k], a_e[k], a_eta[k], b_v[k], b_e[k], b_eta[k] = cf
+        self._tangent(out["A"], res[3], (M11, M12, M21, M22), F33, (W11, W12, W21, W22),
+                      (d11, d12, d22, d33), dd, (s11, s12, s22, s33), P, c2,
+                      np.where(unclamped, -prm.gamma, 0.0), a_v, a_e, a_eta, b_v, b_e, b_eta)
+        if bad.any():
+            out["A"][bad] = 0.0
+
+    def _plastic_coefficients(self, p_tr, q_tr, K, G, sol, ok):
+        """Coefficients of d tau at plastic points from linearising the local problem.
+
+        With a = 1 + 2 K b^2 dl, g = 1 + 6 G dl and the yield derivatives
+        Phi_p = 2p + p_t - p_c, Phi_q = 2q/alpha^2, Phi_e = -(p + p_t) H:
+        d dl = L_v d eps_v + L_e n:d eps + L_eta d eta, and d(-p), ds follow from
+        p = p_tr/a, s = s_tr/g.
+        """
+        prm = self.params
+        b2 = prm.beta ** 2
+        a, g, p, q, dl, pc, H = sol.a[ok], sol.g[ok], sol.p[ok], sol.q[ok], sol.dl[ok], sol.p_c[ok], sol.H[ok]
+        iK = 1.0 / K
+        Phi_p = 2.0 * p + prm.p_t - pc
+        Phi_q = 2.0 * q / prm.alpha ** 2
+        Phi_e = -(p + prm.p_t) * H
+        Phi_pp = Phi_p - Phi_e * iK
+        ia, ig = 1.0 / a, 1.0 / g
+        P2 = -2.0 * b2 * dl * p * ia
+        P3 = -2.0 * K * b2 * p * ia
+        Q2 = -6.0 * dl * q * ig
+        Q3 = -6.0 * G * q * ig
+        iden = 1.0 / (Phi_pp * P3 + Phi_q * Q3)
+        Cp = Phi_pp * ia + Phi_e * iK
+        Cq = Phi_q * ig
+        CK = Phi_pp * P2 - Phi_e * (p_tr - p) * iK * iK
+        CG = Phi_q * Q2
+        Lv = Cp * K * iden
+        Le = -Cq * _SQRT6 * G * iden
+        Leta = -(Cp * p_tr + Cq * q_tr + CK * K + CG * G) * iden
+        a_v = K * ia - P3 * Lv
+        a_e = -P3 * Le
+        a_eta = -(p_tr * ia + P2 * K) - P3 * Leta
+        b_v = -6.0 * G * Lv * ig
+        b_e = -6.0 * G * Le * ig
+        b_eta = (1.0 - 6.0 * G * Leta) * ig
+        return a_v, a_e, a_eta, b_v, b_e, b_eta
+
+    @staticmethod
+    def _tangent(A, L, Ms, F33, Ws, ds, dd, ss, P, cdev, fac, a_v, a_e, a_eta, b_v, b_e, b_eta) -> None:
+        """Fill A = dP/dF (n, 5, 5) by the chain rule (see the module docstring)."""
+        n = F33.shape[0]
+        M11, M12, M21, M22 = Ms
+        W11, W12, W21, W22 = Ws
+        # d eps / dF: in-plane rows (11, 12, 22) = L @ d b/dF, hoop row = dF33/F33
+        Je = np.zeros((n, 4, 5))
+        L0, L1, L2 = L[:, :, 0], L[:, :, 1], L[:, :, 2]
+        Je[:, :3, 0] = 2.0 * L0 * M11[:, None] + L1 * M21[:, None]
+        Je[:, :3, 1] = 2.0 * L0 * M12[:, None] + L1 * M22[:, None]
+        Je[:, :3, 2] = L1 * M11[:, None] + 2.0 * L2 * M21[:, None]
+        Je[:, :3, 3] = L1 * M12[:, None] + 2.0 * L2 * M22[:, None]
+        Je[:, 3, 4] = 1.0 / F33
+        dev = Je[:, 0] + Je[:, 2] + Je[:, 3]                        # d eps_v / dF (n, 5)
+        deta = np.empty((n, 5))                                     # d eta / dF = fac F^-T
+        deta[:, 0], deta[:, 1], deta[:, 2], deta[:, 3], deta[:, 4] = W11, W12, W21, W22, 1.0 / F33
+        deta *= fac[:, None]
+        vol = a_v[:, None] * dev + a_eta[:, None] * deta
+        dvs = b_eta[:, None] * deta
+        if a_e is not None:
+            d11, d12, d22, d33 = ds
+            with np.errstate(divide="ignore", invalid="ignore"):
+                inv = np.where(dd > 0, 1.0 / np.sqrt(np.where(dd > 0, dd, 1.0)), 0.0)
+            nde = ((d11 * inv)[:, None] * Je[:, 0] + (2.0 * d12 * inv)[:, None] * Je[:, 1]
+                   + (d22 * inv)[:, None] * Je[:, 2] + (d33 * inv)[:, None] * Je[:, 3])
+            vol += a_e[:, None] * nde
+            dvs += b_v[:, None] * dev + b_e[:, None] * nde
+        Jt = cdev[:, None, None] * Je
+        Jt += ((vol - (cdev / 3.0)[:, None] * dev)[:, None, :]) * _DELTA[None, :, None]
+        s = np.stack(ss, axis=1)
+        Jt += s[:, :, None] * dvs[:, None, :]
+        # dP = d tau F^-T - P dF^T F^-T
+        A[:, 0] = Jt[:, 0] * W11[:, None] + Jt[:, 1] * W21[:, None]
+        A[:, 1] = Jt[:, 0] * W12[:, None] + Jt[:, 1] * W22[:, None]
+        A[:, 2] = Jt[:, 1] * W11[:, None] + Jt[:, 2] * W21[:, None]
+        A[:, 3] = Jt[:, 1] * W12[:, None] + Jt[:, 2] * W22[:, None]
+        A[:, 4] = Jt[:, 3] / F33[:, None]
+        P2 = P[:, :4].reshape(n, 2, 2)
+        W2t = np.stack((W11, W21, W12, W22), axis=1).reshape(n, 2, 2)   # W2t[n, j, l] = W[l, j]
+        A[:, :4, :4] -= (P2[:, :, None, None, :] * W2t[:, None, :, :, None]).reshape(n, 4, 4)
+        A[:, 4, 4] -= P[:, 4] / F33
+
+    # -- substepping where the local solve fails -----------------------------------------------
+    def _substepped(self, F, state: MaterialState, m: int):
+        """Run the increment F_n -> F in m equal substeps of F (no tangent).
+
+        Returns the last update and a mask of the points that succeeded in every substep.
+        """
+        st = state
+        Fn = state.F
+        ok = np.ones(F.shape[0], bool)
+        for k in range(1, m + 1):
+            upd = self.update_nosub(Fn + (k / m) * (F - Fn), st)
+            ok &= ~upd.failed
+            st = upd.state
+        return upd, ok
+
+    def update_nosub(self, F, state: MaterialState) -> MaterialUpdate:
+        """One update without tangent and without substepping (used by the fallback)."""
+        n = F.shape[0]
+        out = dict(P=np.empty((n, 5)), A=None, be=np.empty((n, 4)), eps=np.empty(n),
+                   tau=np.empty((n, 4)), rho=np.empty(n), failed=np.zeros(n, bool),
+                   plastic=np.zeros(n, bool), local=np.zeros(n, bool))
+        self._core(F, state.F, state.be, state.eps_v_p, False, out)
+        st = MaterialState(F.copy(), out["be"], out["eps"], out["tau"], out["rho"])
+        return MaterialUpdate(out["P"], None, st, out["failed"], out["plastic"])
+
+    def _substep_fallback(self, F, state, retry, tangent, out) -> None:
+        """Retry failed local solves with m substeps of F (m from ``self.substeps``).
+
+        The tangent at recovered points is the central difference of the substepped map
+        (step 1e-6 max(1, |F_c|), accuracy about 1e-8 relative).
+        """
+        for m in self.substeps:
+            if retry.size == 0:
+                return
+            Fr, sr = F[retry], state.take(retry)
+            upd, ok = self._substepped(Fr, sr, m)
+            if not ok.any():
+                continue
+            good = retry[ok]
+            out["P"][good] = upd.P[ok]
+            out["be"][good] = upd.state.be[ok]
+            out["eps"][good] = upd.state.eps_v_p[ok]
+            out["tau"][good] = upd.state.tau[ok]
+            out["rho"][good] = upd.state.rho_rel[ok]
+            out["plastic"][good] = upd.plastic[ok]
+            out["failed"][good] = False
+            if tangent:
+                Fg, sg = Fr[ok], sr.take(ok)
+                A = out["A"][good]
+                for c in range(5):
+                    h = 1e-6 * np.maximum(1.0, np.abs(Fg[:, c]))
+                    Fp, Fm = Fg.copy(), Fg.copy()
+                    Fp[:, c] += h
+                    Fm[:, c] -= h
+                    up, okp = self._substepped(Fp, sg, m)
+                    um, okm = self._substepped(Fm, sg, m)
+                    both = okp & okm
+                    A[both, :, c] = (up.P[both] - um.P[both]) / (2.0 * h[both, None])
+                out["A"][good] = A
+            log.debug("material update: %d points recovered with %d substeps", good.size, m)
+            retry = retry[~ok]
+        if retry.size:
+            log.debug("material update: %d points failed the return mapping", retry.size)
+
+
+class Hencky(CrushableFoam):
+    """Hencky hyperelasticity with density-dependent moduli: the foam without yield."""
+
+    elastic_only = True
+
+    def __init__(self, params: FoamParameters, *, chunk: int = 8192) -> None:
+        super().__init__(params, analytic_hardening(params), chunk=chunk)

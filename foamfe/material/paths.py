@@ -1,0 +1,135 @@
+"""Homogeneous strain paths driven through a material (one point, exact kinematics).
+
+Paths (INTERFACE.md, ``python -m compare material``):
+- ``uniaxial``: uniaxial stress, F = diag(lam_r, lam_z, lam_r) with lam_r solved so that
+  tau_rr = tau_tt = 0; strain = ln lam_z, stress = tau_zz;
+- ``hydrostatic``: F = lam I; strain = ln lam, stress = tr(tau)/3 = -p;
+- ``shear``: simple shear F = I + gamma e_r (x) e_z; strain = gamma, stress = tau_rz.
+"""
+
+from __future__ import annotations
+
+import logging
+
+import numpy as np
+
+from .base import MaterialState, MaterialUpdate
+
+log = logging.getLogger(__name__)
+
+PATHS = ("uniaxial", "hydrostatic", "shear")
+_KEYS = ("strain", "stress", "p", "q", "eps_v_p", "rho_rel")
+
+
+def _check(upd: MaterialUpdate, k: int, what: str) -> None:
+    if upd.failed[0]:
+        raise RuntimeError(f"run_path: increment {k}: the material update failed ({what})")
+
+
+def _uniaxial_increment(mat, lam_z: float, guesses, state: MaterialState, k: int,
+                        tol: float, max_iter: int = 50) -> tuple[MaterialUpdate, float]:
+    """Solve tau_rr(lam_r) = 0 at fixed lam_z by Newton's method.
+
+    tau_rr = lam_r P_RR, d tau_rr/d lam_r = lam_r (A[RR, RR] + A[RR, TT]) + P_RR
+    (lam_r sits in F_RR and F_TT), with step halving when the update fails or the
+    residual grows. ``guesses`` are starting values tried in order.
+    """
+    def at(lr: float) -> MaterialUpdate:
+        return mat.update(np.array([[lr, 0.0, 0.0, lam_z, lr]]), state, tangent=True)
+
+    for lam_r in guesses:
+        upd = at(lam_r)
+        if not upd.failed[0]:
+            break
+    for _ in range(max_iter):
+        _check(upd, k, f"lam_r = {lam_r:.6g}")
+        r = upd.state.tau[0, 0]
+        scale = max(abs(upd.state.tau[0, 2]), mat.params.p_c0)
+        if abs(r) <= tol * scale:
+            return upd, lam_r
+        dr = lam_r * (upd.A[0, 0, 0] + upd.A[0, 0, 4]) + upd.P[0, 0]
+        step = -r / dr
+        if abs(step) <= 2e-15 * lam_r:   # at the round-off floor of tau_rr
+            return upd, lam_r
+        for _ in range(30):
+            trial = at(lam_r + step)
+            if not trial.failed[0] and abs(trial.state.tau[0, 0]) < abs(r):
+                break
+            step *= 0.5
+        else:
+            raise RuntimeError(f"run_path: increment {k}: no descent for tau_rr = 0 "
+                               f"(lam_z = {lam_z:.6g}, lam_r = {lam_r:.6g})")
+        lam_r += step
+        upd = trial
+    raise RuntimeError(f"run_path: increment {k}: tau_rr = 0 not reached in {max_iter} "
+                       f"iterations (residual {upd.state.tau[0, 0]:.3e} MPa)")
+
+
+def run_path(mat, path: str, strain: float, steps: int = 100, tol: float = 1e-13) -> dict[str, np.ndarray]:
+    """Drive one material point along a homogeneous path from 0 to ``strain``.
+
+    Each increment starts from the state committed after the previous converged one.
+
+    Parameters
+    ----------
+    mat : a ``Material`` (``CrushableFoam`` or ``Hencky``).
+    path : ``"uniaxial"``, ``"hydrostatic"`` or ``"shear"``.
+    strain : final ln lam_z (uniaxial), ln lam (hydrostatic) or gamma (shear).
+    steps : number of equal increments.
+    tol : uniaxial lateral equilibrium |tau_rr| <= tol max(|tau_zz|, p_c0).
+
+    Returns
+    -------
+    dict with arrays (steps + 1,): strain, stress, p, q, eps_v_p, rho_rel (and lam_r for
+    the uniaxial path).
+
+    Raises
+    ------
+    ValueError for an unknown path or steps < 1; RuntimeError naming the increment when
+    a point fails or the lateral equilibrium does not converge.
+    """
+    if path not in PATHS:
+        raise ValueError(f"run_path: path must be one of {PATHS}, got {path!r}")
+    if int(steps) < 1:
+        raise ValueError(f"run_path: steps must be >= 1, got {steps!r}")
+    steps = int(steps)
+    state = mat.initial_state(1)
+    rows = {key: np.zeros(steps + 1) for key in _KEYS}
+    rows["rho_rel"][0] = state.rho_rel[0]
+    lam_r = 1.0
+    lam_r_hist = np.ones(steps + 1)
+    prev_lr = 1.0
+    for k in range(1, steps + 1):
+        x = strain * k / steps
+        if path == "uniaxial":
+            dx = strain / steps
+            elastic = lam_r * float(np.exp(-mat.params.nu * dx))  # elastic lateral contraction
+            isochoric = lam_r * float(np.exp(-0.5 * dx))
+            guesses = ((lam_r * lam_r / prev_lr, elastic, isochoric, lam_r) if k > 1
+                       else (elastic, isochoric, lam_r))
+            upd, lr = _uniaxial_increment(mat, float(np.exp(x)), guesses, state, k, tol)
+            prev_lr, lam_r = lam_r, lr
+            lam_r_hist[k] = lr
+            stress = upd.state.tau[0, 2]
+        elif path == "hydrostatic":
+            lam = float(np.exp(x))
+            upd = mat.update(np.array([[lam, 0.0, 0.0, lam, lam]]), state, tangent=False)
+            _check(upd, k, f"ln lam = {x:.6g}")
+            t = upd.state.tau[0]
+            stress = (t[0] + t[2] + t[3]) / 3.0
+        else:
+            upd = mat.update(np.array([[1.0, x, 0.0, 1.0, 1.0]]), state, tangent=False)
+            _check(upd, k, f"gamma = {x:.6g}")
+            stress = upd.state.tau[0, 1]
+        state = upd.state  # commit only after the increment converged
+        rows["strain"][k] = x
+        rows["stress"][k] = stress
+        rows["p"][k] = state.p[0]
+        rows["q"][k] = state.q[0]
+        rows["eps_v_p"][k] = state.eps_v_p[0]
+        rows["rho_rel"][k] = state.rho_rel[0]
+    if path == "uniaxial":
+        rows["lam_r"] = lam_r_hist
+    log.debug("run_path %s to %g in %d steps: final stress %.6g MPa", path, strain, steps,
+              rows["stress"][-1])
+    return rows
