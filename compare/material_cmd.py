@@ -49,14 +49,23 @@ def semi_analytic(path: str, params, hard, strain: np.ndarray) -> np.ndarray | N
                            "_solution", None)
     if fn is None:
         return None
-    sol = fn(params, hard, np.asarray(strain, dtype=float))
+    try:
+        sol = fn(params, hard, np.asarray(strain, dtype=float))
+    except (ValueError, RuntimeError, ArithmeticError) as e:  # the overlay is optional
+        log.warning("semi-analytic %s solution failed (%s); plotted without it", path, e)
+        return None
     return np.asarray(sol["stress"] if isinstance(sol, dict) else sol, dtype=float)
 
 
 def yield_ellipse(alpha: float, p_t: float, p_c: float, n: int = 200):
-    """(p, q) on q^2/alpha^2 + (p + p_t)(p - p_c) = 0, q >= 0, p in [-p_t, p_c]."""
-    p = np.linspace(-p_t, p_c, n)
-    return p, alpha * np.sqrt(np.maximum((p + p_t) * (p_c - p), 0.0))
+    """(p, q) on q^2/alpha^2 + (p + p_t)(p - p_c) = 0, q >= 0.
+
+    Parametrised as p = p_0 + A cos(theta), q = alpha A sin(theta), theta in [0, pi],
+    with p_0 = (p_c - p_t)/2, A = (p_c + p_t)/2 (smooth at the vertical ends).
+    """
+    theta = np.linspace(0.0, np.pi, n)
+    p0, a = 0.5 * (p_c - p_t), 0.5 * (p_c + p_t)
+    return p0 + a * np.cos(theta), alpha * a * np.sin(theta)
 
 
 def plot_material(result: dict, path: str, case, params, hard, analytic_stress, out: Path):
@@ -65,9 +74,11 @@ def plot_material(result: dict, path: str, case, params, hard, analytic_stress, 
 
     fig, (ax1, ax2) = new_figure(ncols=2, width=4.8, height=4.0)
     strain, stress = result["strain"], result["stress"]
-    ax1.plot(strain, stress, **STYLE["material"])
+    label = "return mapping" if hard is not None else "elastic (Hencky)"
+    ax1.plot(strain, stress, **{**STYLE["material"], "linewidth": 3.0, "alpha": 0.8,
+                                "label": label})
     if analytic_stress is not None:
-        ax1.plot(strain, analytic_stress, **STYLE["analytic"])
+        ax1.plot(strain, analytic_stress, **{**STYLE["analytic"], "linewidth": 1.4})
     xl, yl = LABELS[path]
     ax1.set(xlabel=xl, ylabel=yl, title=f"{path} path — {case.material.model}")
     ax1.legend(loc="best")
@@ -76,16 +87,26 @@ def plot_material(result: dict, path: str, case, params, hard, analytic_stress, 
     if hard is not None:
         pc0 = float(hard.p_c(np.array([0.0]))[0])
         pc1 = float(hard.p_c(np.array([result["eps_v_p"][-1]]))[0])
-        ax2.plot(*yield_ellipse(params.alpha, params.p_t, pc0), **STYLE["initial"],
-                 label=f"initial yield surface, p_c = {pc0:.4g} MPa")
-        ax2.plot(*yield_ellipse(params.alpha, params.p_t, pc1), **STYLE["final"],
-                 label=f"final yield surface, p_c = {pc1:.4g} MPa")
-    ax2.plot(p, q, **STYLE["material"])
+        if abs(pc1 - pc0) <= 1e-9 * pc0:
+            ax2.plot(*yield_ellipse(params.alpha, params.p_t, pc0), **STYLE["final"],
+                     label=f"yield surface (unchanged), p_c = {pc0:.4g} MPa")
+        else:
+            ax2.plot(*yield_ellipse(params.alpha, params.p_t, pc0), **STYLE["initial"],
+                     label=f"initial yield surface, p_c = {pc0:.4g} MPa")
+            ax2.plot(*yield_ellipse(params.alpha, params.p_t, pc1), **STYLE["final"],
+                     label=f"final yield surface, p_c = {pc1:.4g} MPa")
+    ax2.plot(p, q, **{**STYLE["material"], "label": f"stress path: {label}"})
     ax2.plot(p[-1:], q[-1:], "o", color=STYLE["material"]["color"], ms=4)
     ax2.set(xlabel="pressure p = −tr τ / 3 (MPa)", ylabel="Mises stress q (MPa)",
             title="stress path in the p–q plane")
-    ax2.set_ylim(bottom=0.0)
-    ax2.legend(loc="best")
+    top = ax2.get_ylim()[1]
+    ax2.set_ylim(-0.03 * top, 1.4 * top)  # q = 0 paths stay visible; legend head room
+    lo, hi = ax2.get_xlim()
+    span = 0.1 * max(np.max(np.abs(p)), np.max(q), 1e-12)
+    if hi - lo < span:  # p is constant (e.g. elastic shear): no round-off zoom
+        mid = 0.5 * (lo + hi)
+        ax2.set_xlim(mid - span, mid + span)
+    ax2.legend(loc="upper center", ncol=1)
     if hard is None:
         note(fig, "elastic (hencky) material: no yield surface")
     elif case.material.hardening.kind == "analytic":
