@@ -87,23 +87,28 @@ def _shape_rows(points: np.ndarray, group: int, nodes: np.ndarray, radii: np.nda
 
 def _required_factor(x: np.ndarray, nodes: np.ndarray, rho: np.ndarray, factor: float,
                      degree: int, weight, max_condition: float) -> float | None:
-    """Smallest support factor (steps of 0.05 above ``factor``) that makes point x stable."""
+    """Smallest support factor (steps of 0.05 above ``factor``, up to 4) that makes
+    point x stable; None if there is none. All candidate factors in one batch."""
+    grid = np.arange(np.floor(factor / 0.05 + 1e-9) * 0.05 + 0.05, 4.0001, 0.05)
     t = np.hypot(*(nodes - x).T) / np.where(rho > 0, rho, np.inf)
-    for s in np.arange(np.floor(factor / 0.05) * 0.05 + 0.05, 4.0001, 0.05):
-        near = np.flatnonzero(t < s)
-        if len(near) < len(exponents(degree)):
-            continue
-        sv = mls_shape(x[None, None], nodes[near][None], s * rho[near][None],
-                       np.ones((1, len(near)), bool), degree, weight)
-        if sv.cond[0, 0] <= max_condition:
-            return float(s)
-    return None
+    near = np.flatnonzero(t < grid[-1])
+    if len(near) == 0:
+        return None
+    G = len(grid)
+    sv = mls_shape(np.broadcast_to(x, (G, 1, 2)), np.broadcast_to(nodes[near], (G,) + (len(near), 2)),
+                   grid[:, None] * rho[near], np.ones((G, len(near)), bool), degree, weight)
+    good = (sv.count[:, 0] >= len(exponents(degree))) & (sv.cond[:, 0] <= max_condition)
+    return float(grid[np.argmax(good)]) if good.any() else None
 
 
 def _check(label: str, points: np.ndarray, count: np.ndarray, cond: np.ndarray,
            nodes: np.ndarray, radii: np.ndarray, factor: float, basis: str, weight,
            max_condition: float) -> None:
-    """Raise EFGStabilityError naming the worst point of a set, and the fix."""
+    """Raise EFGStabilityError naming the worst point of a set, and the fix.
+
+    The suggested support factor is the largest of those that the worst points need
+    (the fewest neighbours, the worst conditioned, and up to 40 more failing points).
+    """
     degree = BASES[basis]
     m = len(exponents(degree))
     bad = (count < m) | ~(cond <= max_condition)
@@ -111,20 +116,30 @@ def _check(label: str, points: np.ndarray, count: np.ndarray, cond: np.ndarray,
         return
     idx = np.flatnonzero(bad)
     p = int(idx[np.lexsort((-cond[idx], count[idx]))[0]])  # fewest neighbours first
+    sample = np.unique(np.concatenate([[p, idx[np.argmax(cond[idx])]],
+                                       idx[:: max(1, len(idx) // 40)]]))
+    rho = radii / factor
+    needs = [_required_factor(points[i], nodes, rho, factor, degree, weight, max_condition)
+             for i in sample]
     R, Z = points[p]
-    s_req = _required_factor(points[p], nodes, radii / factor, factor, degree, weight,
-                             max_condition)
-    fix = (f"raise support_factor to at least {s_req:.2f}" if s_req is not None
-           else "raise support_factor")
+    if count[p] < m:
+        why = f"it sees {count[p]} node(s), the {basis} basis needs at least {m}"
+    else:
+        why = (f"its {count[p]} nodes give an ill-conditioned moment matrix (nodes on a "
+               f"line or conic)")
+    if any(s is None for s in needs):
+        fix = (f"no support_factor up to 4 gives cond(A) <= {max_condition:.3g} here: "
+               f"raise max_condition")
+    else:
+        fix = f"raise support_factor to at least {max(needs):.2f}"
     if basis == "quadratic":
-        fix += " or use basis='linear' (needs only 3 neighbours)"
+        fix += ", or use basis='linear' (needs only 3 neighbours)"
     raise EFGStabilityError(
-        f"EFG unstable at {label} point {p} (R, Z) = ({R:.6g}, {Z:.6g}): it sees "
-        f"{count[p]} node(s), the {basis} basis needs at least {m}; cond(A) = "
-        f"{cond[p]:.3g} (max_condition {max_condition:.3g}). {len(idx)} of {len(count)} "
-        f"{label} points fail with support_factor {factor:g}. Fix: {fix}. Any "
-        f"support_factor > 1 puts every point inside the supports of all nodes of its "
-        f"cell, which always suffices.")
+        f"EFG unstable at {label} point {p} (R, Z) = ({R:.6g}, {Z:.6g}): {why}; "
+        f"cond(A) = {cond[p]:.3g} (max_condition {max_condition:.3g}). {len(idx)} of "
+        f"{len(count)} {label} points fail with support_factor {factor:g}. Fix: {fix}. "
+        f"(Any support_factor > 1 puts every point inside the supports of all nodes of "
+        f"its cell, so A is never singular.)")
 
 
 def efg_discretization(mesh: Mesh6, basis: str = "quadratic", support_factor: float = 1.5,

@@ -1,0 +1,59 @@
+"""Set-up cost of the EFG shape functions.
+
+``python -m efg.bench`` times the default study mesh (cylinder R 25, H 50, 40 x 80
+quads: 6400 TRI6 cells, 13041 nodes, 26082 DOFs) and logs the figures.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+
+from foamfe.geometry import Mesh6, cylinder
+
+from .discretization import efg_discretization, support_statistics
+
+log = logging.getLogger(__name__)
+
+
+def setup_report(mesh: Mesh6, basis: str = "quadratic", support_factor: float = 1.5,
+                 repeat: int = 3) -> dict[str, float]:
+    """Time :func:`efg_discretization` (best of ``repeat``) and describe its cost.
+
+    Returns
+    -------
+    dict with ``seconds`` (best wall time of the whole set-up: supports, neighbour
+    search, MLS at volume and boundary points, checks and ``node_values``),
+    ``points`` (volume + boundary integration points), ``points_per_second``,
+    ``evaluations_per_second`` (also counting the MLS evaluations at the nodes),
+    and the :func:`support_statistics` of the volume points.
+    """
+    best = float("inf")
+    for _ in range(max(1, repeat)):
+        t0 = time.perf_counter()
+        disc = efg_discretization(mesh, basis=basis, support_factor=support_factor)
+        best = min(best, time.perf_counter() - t0)
+    points = disc.volume.size + sum(b.size for b in disc.boundary.values())
+    out = {"seconds": best, "points": points, "points_per_second": points / best,
+           "evaluations_per_second": (points + disc.nnodes) / best,
+           "dofs": disc.ndofs}
+    out.update(support_statistics(disc))
+    out["points"] = points
+    return out
+
+
+def setup_throughput(mesh: Mesh6, basis: str = "quadratic", support_factor: float = 1.5,
+                     repeat: int = 3) -> float:
+    """Integration points (volume + boundary) set up per second, best of ``repeat``."""
+    return setup_report(mesh, basis, support_factor, repeat)["points_per_second"]
+
+
+def main() -> None:  # pragma: no cover - a study, not a test
+    logging.basicConfig(level=logging.INFO, format="%(message)s")
+    rep = setup_report(cylinder(25.0, 50.0, 40, 80), repeat=5)
+    for key, value in rep.items():
+        log.info("%-24s %s", key, f"{value:.4g}" if isinstance(value, float) else value)
+
+
+if __name__ == "__main__":  # pragma: no cover
+    main()
