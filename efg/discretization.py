@@ -12,6 +12,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 import scipy.sparse as sp
+from scipy.spatial import KDTree
 
 from foamfe.discretization import Discretization
 from foamfe.geometry import Mesh6
@@ -66,9 +67,13 @@ class EFGInfo:
 
 
 def _shape_rows(points: np.ndarray, group: int, nodes: np.ndarray, radii: np.ndarray,
-                degree: int, weight):
-    """Rows, shape functions, counts and cond(A) of all points (see ``mls_shape``)."""
-    rows, valid = group_rows(points, group, nodes, radii)
+                degree: int, weight, node_tree: KDTree | None = None) -> dict:
+    """Rows, shape functions, counts and cond(A) of all points (see ``mls_shape``).
+
+    Returns a dict with ``rows`` (n, k) (one row per point, repeated within a group),
+    ``N``, ``dN_dR``, ``dN_dZ`` (n, k), ``count``, ``cond`` (n,) and ``valid`` (G, k).
+    """
+    rows, valid = group_rows(points, group, nodes, radii, node_tree)
     G, k = rows.shape
     n = G * group
     N, dR, dZ = (np.empty((n, k)) for _ in range(3))
@@ -82,7 +87,9 @@ def _shape_rows(points: np.ndarray, group: int, nodes: np.ndarray, radii: np.nda
         sl = slice(a * group, b * group)
         N[sl], dR[sl], dZ[sl] = (x.reshape(-1, k) for x in (sv.N, sv.dN_dR, sv.dN_dZ))
         count[sl], cond[sl] = sv.count.ravel(), sv.cond.ravel()
-    return np.repeat(rows, group, axis=0), N, dR, dZ, count, cond
+    rows = rows if group == 1 else np.repeat(rows, group, axis=0)
+    return {"rows": rows, "N": N, "dN_dR": dR, "dN_dZ": dZ, "count": count, "cond": cond,
+            "valid": valid}
 
 
 def _required_factor(x: np.ndarray, nodes: np.ndarray, rho: np.ndarray, factor: float,
@@ -177,30 +184,49 @@ def efg_discretization(mesh: Mesh6, basis: str = "quadratic", support_factor: fl
     nodes = np.asarray(mesh.nodes, dtype=float)
     radii = support_radii(nodes, mesh.cells, support_factor)
 
-    def build(label, points, group):
-        out = _shape_rows(points, group, nodes, radii, degree, wfun)
-        _check(label, points, out[4], out[5], nodes, radii, support_factor, basis, wfun,
-               max_condition)
-        return out
+    tree = KDTree(nodes)
+
+    def check(label, points, out):
+        _check(label, points, out["count"], out["cond"], nodes, radii, support_factor,
+               basis, wfun, max_condition)
 
     X, wq, cell, _ = volume_points(nodes, mesh.cells)
-    rows, N, dR, dZ, count, cond = build("volume", X, 7)
-    volume = PointSet(X[:, 0].copy(), X[:, 1].copy(), wq, rows, N, dR, dZ, cell, group=7)
-    vinfo = PointInfo(count, cond, rows.shape[1])
+    out = _shape_rows(X, 7, nodes, radii, degree, wfun, tree)
+    check("volume", X, out)
+    volume = PointSet(X[:, 0].copy(), X[:, 1].copy(), wq, out["rows"], out["N"],
+                      out["dN_dR"], out["dN_dZ"], cell, group=7)
+    vinfo = PointInfo(out["count"], out["cond"], out["rows"].shape[1])
 
+    # all boundary edges in one batch, then split: each edge keeps its own row width
+    names = list(mesh.edges)
+    sets = [edge_points(nodes, mesh.edges[name]) for name in names]
     boundary, binfo = {}, {}
-    for name, edges in mesh.edges.items():
-        Xe, we, edge, _, normal = edge_points(nodes, edges)
-        rows, N, dR, dZ, count, cond = build(f"boundary '{name}'", Xe, 3)
-        boundary[name] = PointSet(Xe[:, 0].copy(), Xe[:, 1].copy(), we, rows, N, dR, dZ,
-                                  edge, group=3, normal=normal)
-        binfo[name] = PointInfo(count, cond, rows.shape[1])
+    if names:
+        out = _shape_rows(np.vstack([e[0] for e in sets]), 3, nodes, radii, degree, wfun,
+                          tree)
+        start = 0
+        for name, (Xe, we, edge, _, normal) in zip(names, sets):
+            sl = slice(start, start + len(Xe))
+            start += len(Xe)
+            k = int(out["valid"][sl.start // 3: sl.stop // 3].sum(axis=1).max())
+            part = {key: out[key][sl] for key in ("count", "cond")}
+            part.update({key: np.ascontiguousarray(out[key][sl, :k])
+                         for key in ("rows", "N", "dN_dR", "dN_dZ")})
+            check(f"boundary '{name}'", Xe, part)
+            boundary[name] = PointSet(Xe[:, 0].copy(), Xe[:, 1].copy(), we, part["rows"],
+                                      part["N"], part["dN_dR"], part["dN_dZ"], edge,
+                                      group=3, normal=normal)
+            binfo[name] = PointInfo(part["count"], part["cond"], k)
 
-    rows, N, _, _, count, cond = build("nodal", nodes, 1)
+    out = _shape_rows(nodes, 1, nodes, radii, degree, wfun, tree)
+    check("nodal", nodes, out)
     nn = len(nodes)
-    node_values = sp.csr_matrix((N.ravel(), (np.repeat(np.arange(nn), rows.shape[1]),
-                                             rows.ravel())), shape=(nn, nn))
+    keep = out["valid"]  # rows ascending: CSR in canonical order without sorting
+    node_values = sp.csr_matrix(
+        (out["N"][keep], out["rows"][keep], np.concatenate([[0], np.cumsum(keep.sum(1))])),
+        shape=(nn, nn))
     node_values.eliminate_zeros()
+    count, cond, rows = out["count"], out["cond"], out["rows"]
     ninfo = PointInfo(count, cond, rows.shape[1])
 
     log.info("EFG %s basis, s = %g: %d volume points, %.1f neighbours per point "

@@ -108,7 +108,8 @@ def spd_inverse(A: np.ndarray, rtol: float = 1e-15) -> tuple[np.ndarray, np.ndar
 
     Returns
     -------
-    Ainv : (m, m, ...) inverses (garbage-free but meaningless where not ok).
+    Ainv : (..., m, m) inverses, matrices last (the layout ``np.matmul`` wants);
+        meaningless where not ok.
     ok : (...) True where the Cholesky factorisation succeeded.
     """
     m = A.shape[0]
@@ -130,7 +131,7 @@ def spd_inverse(A: np.ndarray, rtol: float = 1e-15) -> tuple[np.ndarray, np.ndar
         if i:
             X[i, :i] = -(L[i, :i, None] * X[:i, :i]).sum(axis=0) * X[i, i]
     Xt = np.moveaxis(X, (0, 1), (-2, -1))
-    return np.moveaxis(np.matmul(np.swapaxes(Xt, -1, -2), Xt), (-2, -1), (0, 1)), ok
+    return np.matmul(np.swapaxes(Xt, -1, -2), Xt), ok
 
 
 @dataclass
@@ -211,7 +212,7 @@ def mls_shape(xp: np.ndarray, xn: np.ndarray, rn: np.ndarray, valid: np.ndarray,
         A[:, :, ~ok] = np.eye(m)[..., None]  # these points are rejected below
     Ainv, pd = spd_inverse(A)
     ok &= pd
-    cond = np.abs(A).sum(axis=0).max(axis=0) * np.abs(Ainv).sum(axis=0).max(axis=0)
+    cond = np.abs(A).sum(axis=0).max(axis=0) * np.abs(Ainv).sum(axis=-2).max(axis=-1)
     cond[~ok] = np.inf
 
     # basis at the points and its x-gradient, (m, G, g)
@@ -219,16 +220,16 @@ def mls_shape(xp: np.ndarray, xn: np.ndarray, rn: np.ndarray, valid: np.ndarray,
                   degree)
     pxi, peta = monomial_gradients(p, degree)
 
-    gamma = (Ainv * p).sum(axis=1)  # (m, G, g)
-    c = np.matmul(gamma.transpose(1, 2, 0), Pt)  # (G, g, k), c_I = p_I . gamma
+    gamma = np.matmul(Ainv, p.transpose(1, 2, 0)[..., None])[..., 0]  # (G, g, m)
+    c = np.matmul(gamma, Pt)  # (G, g, k), c_I = p_I . gamma
     WC[:, :g] *= c
     WC[:, g:] *= c
     N = w * c
     # A gamma_,k = p_,k - sum_I w_I,k c_I p_I, both directions at once
-    rhs = np.concatenate([pxi, peta], axis=2) / h[:, None]
-    rhs -= np.matmul(WC, np.swapaxes(Pt, 1, 2)).transpose(2, 0, 1)  # (m, G, 2g)
-    gk = (np.concatenate([Ainv, Ainv], axis=3) * rhs).sum(axis=1)  # (m, G, 2g)
-    dN = np.matmul(gk.transpose(1, 2, 0), Pt)  # (G, 2g, k)
+    rhs = np.stack([pxi, peta]).transpose(2, 0, 3, 1) / h[:, None, None, None]
+    rhs -= np.matmul(WC, np.swapaxes(Pt, 1, 2)).reshape(G, 2, g, m)
+    gk = np.matmul(Ainv[:, None], rhs[..., None])  # (G, 2, g, m, 1)
+    dN = np.matmul(gk.reshape(G, 2 * g, m), Pt)  # (G, 2g, k)
     dN[:, :g] *= w
     dN[:, g:] *= w
     dN += WC

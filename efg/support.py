@@ -37,8 +37,8 @@ def support_radii(nodes: np.ndarray, cells: np.ndarray, factor: float) -> np.nda
     return factor * rho
 
 
-def group_rows(points: np.ndarray, group: int, nodes: np.ndarray, radii: np.ndarray
-               ) -> tuple[np.ndarray, np.ndarray]:
+def group_rows(points: np.ndarray, group: int, nodes: np.ndarray, radii: np.ndarray,
+               node_tree: KDTree | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Node ids whose supports cover at least one point of each group.
 
     A node I is a neighbour of point x when :math:`\\|x - x_I\\| < r_I` (the weight
@@ -52,6 +52,7 @@ def group_rows(points: np.ndarray, group: int, nodes: np.ndarray, radii: np.ndar
     points : (G*group, 2) integration points, group by group.
     group : points per group.
     nodes : (nn, 2) node coordinates; radii : (nn,) support radii.
+    node_tree : a KDTree of ``nodes`` to reuse (built when None).
 
     Returns
     -------
@@ -63,7 +64,7 @@ def group_rows(points: np.ndarray, group: int, nodes: np.ndarray, radii: np.ndar
     G, nn = len(xg), len(nodes)
     centre = xg.mean(axis=1)
     rho = np.linalg.norm(xg - centre[:, None], axis=-1).max(axis=1)  # (G,)
-    gid, nid, dist = _candidates(centre, rho, nodes, radii)
+    gid, nid, dist = _candidates(centre, rho, nodes, radii, node_tree)
     # exact test where the group's disc straddles the support boundary; one
     # point slot at a time so that every gather is one-dimensional
     ri = radii[nid]
@@ -99,13 +100,14 @@ def group_rows(points: np.ndarray, group: int, nodes: np.ndarray, radii: np.ndar
 
 
 def _candidates(centre: np.ndarray, rho: np.ndarray, nodes: np.ndarray,
-                radii: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+                radii: np.ndarray, node_tree: KDTree | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Pairs (group, node) with :math:`d = \\|c_g - x_I\\| < r_I + \\rho_g`, and d."""
     tree = KDTree(centre)
     if radii.max() <= 2.0 * np.median(radii):
         # near-uniform supports: one scalar-radius tree-tree query (C speed, no
         # Python lists) costs less than per-node radii
-        pairs = tree.sparse_distance_matrix(KDTree(nodes), float(radii.max() + rho.max()),
+        node_tree = KDTree(nodes) if node_tree is None else node_tree
+        pairs = tree.sparse_distance_matrix(node_tree, float(radii.max() + rho.max()),
                                             output_type="ndarray")
         gid, nid, dist = pairs["i"].astype(np.intp), pairs["j"].astype(np.intp), pairs["v"]
     else:

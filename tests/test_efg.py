@@ -137,7 +137,7 @@ def test_spd_inverse_and_condition_number():
     A[0] = np.diag([1.0, 1e-3, 1e3, 2.0, 5.0, 1e-6])
     Ainv, ok = spd_inverse(np.moveaxis(A, 0, -1))
     assert ok.all()
-    np.testing.assert_allclose(np.moveaxis(Ainv, -1, 0), np.linalg.inv(A), rtol=1e-9,
+    np.testing.assert_allclose(Ainv, np.linalg.inv(A), rtol=1e-9,
                                atol=1e-12 * np.abs(np.linalg.inv(A)).max())
     singular = A[1].copy()
     singular[:, 0] = singular[0, :] = 0.0
