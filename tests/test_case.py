@@ -337,3 +337,37 @@ def test_build_material_matches_the_case():
     assert np.allclose(ht.sigma_c(e), hard.sigma_c(e), rtol=1e-5)
     lame = build_material(load_case(ROOT / "cases" / "verify" / "lame_tube.toml"))
     assert type(lame).__name__ == "Hencky"
+
+
+# ---------------------------------------------------------------- property-based round trip
+from hypothesis import given, settings, strategies as st  # noqa: E402
+
+
+@settings(max_examples=150, deadline=None)
+@given(description=st.text(max_size=40),
+       nu=st.floats(0.0, 0.5, exclude_max=True),
+       growth=st.floats(1.0, 1e3),
+       friction=st.floats(0.0, 10.0),
+       steps=st.integers(1, 500),
+       slope=st.floats(-1.0, 1.0), nz=st.floats(-10.0, -0.1),
+       penalty=st.one_of(st.just("auto"), st.floats(1e-3, 1e9)))
+def test_round_trip_property(description, nu, growth, friction, steps, slope, nz, penalty):
+    """Valid inputs survive the round trip exactly; a tilted plate above the top face
+    (|nR| <= |nZ|, so it clears the corner (25, 50)) is accepted and normalised."""
+    normal = (slope * abs(nz), nz)
+    raw = {"case": {"name": "p", "description": description},
+           "geometry": {"kind": "cylinder", "radius": 25.0, "height": 50.0},
+           "mesh": {"size": 5.0},
+           "material": {"nu": nu},
+           "boundary": [{"where": "bottom", "uz": 0.0}],
+           "obstacle": [{"kind": "plate", "point": [0.0, 50.0 + 25.0], "normal": list(normal),
+                         "friction": friction, "displacement": [0.0, -10.0]}],
+           "loading": {"growth": growth, "steps": steps, "min_step": 1e-7},
+           "contact": {"penalty_normal": penalty}}
+    c = parse_case(raw)
+    assert math_isclose(sum(x * x for x in c.obstacle[0].normal), 1.0)
+    assert parse_case(case_to_toml(c)) == c
+
+
+def math_isclose(a: float, b: float) -> bool:
+    return abs(a - b) <= 1e-12

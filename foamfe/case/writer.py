@@ -2,14 +2,26 @@
 
 from __future__ import annotations
 
-import json
 from dataclasses import fields, is_dataclass
 
 from . import model as m
 
 
+def toml_string(text: str) -> str:
+    """A TOML basic string: backslash, quote and control characters escaped."""
+    out = []
+    for ch in text:
+        if ch in ('"', "\\"):
+            out.append("\\" + ch)
+        elif ord(ch) < 0x20 or ord(ch) == 0x7F:
+            out.append(f"\\u{ord(ch):04X}")
+        else:
+            out.append(ch)
+    return '"' + "".join(out) + '"'
+
+
 def toml_value(v) -> str:
-    """One TOML value: floats by repr (exact round trip), strings JSON-escaped."""
+    """One TOML value: floats by repr (exact round trip), strings escaped."""
     if isinstance(v, bool):
         return "true" if v else "false"
     if isinstance(v, int):
@@ -17,7 +29,7 @@ def toml_value(v) -> str:
     if isinstance(v, float):
         return repr(v)
     if isinstance(v, str):
-        return json.dumps(v)  # a JSON string is a valid TOML basic string
+        return toml_string(v)
     if isinstance(v, (tuple, list)):
         return "[" + ", ".join(toml_value(x) for x in v) + "]"
     raise TypeError(f"no TOML form for {type(v).__name__}")
