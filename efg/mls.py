@@ -177,11 +177,14 @@ def mls_shape(xp: np.ndarray, xn: np.ndarray, rn: np.ndarray, valid: np.ndarray,
     nv = np.maximum(valid.sum(axis=1), 1)
     h = np.where(valid, rn, 0.0).sum(axis=1) / nv  # (G,) scaling length
     hc = h[:, None]
-    # padding entries move far outside every support (w = 0 there, no masking
-    # passes later) while their scaled monomials stay of moderate size
-    far = centre + 4.0 * rn.max(axis=1, initial=0.0)[:, None]
-    xn = np.where(valid[..., None], xn, far[:, None, :])
-    rn = np.where(valid, rn, 1.0)
+    # padding entries move far outside their own support (w = 0 there, no masking
+    # passes later) while their scaled monomials stay of moderate size: with L at
+    # least the largest radius and the group's spread, r >= (4*sqrt(2) - 1) > 1
+    spread = np.abs(xp - centre[:, None]).max(axis=(1, 2))
+    L = np.maximum(rn.max(axis=1, initial=0.0), spread)
+    L = np.where(L > 0, L, 1.0)[:, None]
+    xn = np.where(valid[..., None], xn, (centre + 4.0 * L)[:, None, :])
+    rn = np.where(valid, rn, L)
 
     # weights and their x-gradients, (G, g, k)
     dR = xp[:, :, None, 0] - xn[:, None, :, 0]

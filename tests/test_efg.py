@@ -18,6 +18,8 @@ MESHES = {
     "graded-cylinder": lambda: cylinder(10.0, 10.0, 8, 8, grading_r=0.15, grading_z=0.15),
     "tube": lambda: tube(1.0, 3.0, 2.0, 6, 6, grading_r=0.2),
     "frustum": lambda: frustum(3.0, 1.5, 4.0, 4, 6, grading_z=0.5),
+    # micrometre scale: nothing may depend on absolute lengths
+    "micro": lambda: cylinder(0.02, 0.03, 4, 6),
 }
 
 
