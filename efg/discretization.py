@@ -82,10 +82,10 @@ def _shape_rows(points: np.ndarray, group: int, nodes: np.ndarray, radii: np.nda
     step = max(1, CHUNK_ENTRIES // (group * k))
     for a in range(0, G, step):
         b = min(a + step, G)
-        sv = mls_shape(xg[a:b], nodes[rows[a:b]], radii[rows[a:b]], valid[a:b],
-                       degree, weight)
         sl = slice(a * group, b * group)
-        N[sl], dR[sl], dZ[sl] = (x.reshape(-1, k) for x in (sv.N, sv.dN_dR, sv.dN_dZ))
+        sv = mls_shape(xg[a:b], nodes[rows[a:b]], radii[rows[a:b]], valid[a:b],
+                       degree, weight,
+                       out=tuple(x[sl].reshape(b - a, group, k) for x in (N, dR, dZ)))
         count[sl], cond[sl] = sv.count.ravel(), sv.cond.ravel()
     rows = rows if group == 1 else np.repeat(rows, group, axis=0)
     return {"rows": rows, "N": N, "dN_dR": dR, "dN_dZ": dZ, "count": count, "cond": cond,

@@ -154,7 +154,7 @@ class ShapeValues:
 
 
 def mls_shape(xp: np.ndarray, xn: np.ndarray, rn: np.ndarray, valid: np.ndarray,
-              degree: int, weight) -> ShapeValues:
+              degree: int, weight, out: tuple | None = None) -> ShapeValues:
     """MLS shape functions and gradients for G groups of g points.
 
     Parameters
@@ -165,6 +165,7 @@ def mls_shape(xp: np.ndarray, xn: np.ndarray, rn: np.ndarray, valid: np.ndarray,
     valid : (G, k) False on padding entries (they get w = 0).
     degree : 1 (linear basis) or 2 (quadratic basis).
     weight : callable r -> (w(r), w'(r)/r), see :mod:`efg.weights`.
+    out : optional (N, dN_dR, dN_dZ) arrays of shape (G, g, k) to write into.
 
     Returns
     -------
@@ -227,16 +228,17 @@ def mls_shape(xp: np.ndarray, xn: np.ndarray, rn: np.ndarray, valid: np.ndarray,
     c = np.matmul(gamma, Pt)  # (G, g, k), c_I = p_I . gamma
     WC[:, :g] *= c
     WC[:, g:] *= c
-    N = w * c
+    N, dN_dR, dN_dZ = out if out is not None else (np.empty_like(w) for _ in range(3))
+    np.multiply(w, c, out=N)
     # A gamma_,k = p_,k - sum_I w_I,k c_I p_I, both directions at once
     rhs = np.stack([pxi, peta]).transpose(2, 0, 3, 1) / h[:, None, None, None]
     rhs -= np.matmul(WC, np.swapaxes(Pt, 1, 2)).reshape(G, 2, g, m)
-    gk = np.matmul(Ainv[:, None], rhs[..., None])  # (G, 2, g, m, 1)
-    dN = np.matmul(gk.reshape(G, 2 * g, m), Pt)  # (G, 2g, k)
-    dN[:, :g] *= w
-    dN[:, g:] *= w
-    dN += WC
+    gk = np.matmul(Ainv[:, None], rhs[..., None])[..., 0]  # (G, 2, g, m)
+    for j, dN in enumerate((dN_dR, dN_dZ)):
+        np.matmul(gk[:, j], Pt, out=dN)  # (G, g, k)
+        dN *= w
+        dN += WC[:, j * g:(j + 1) * g]
     if not ok.all():
         bad = ~ok
-        N[bad], dN[:, :g][bad], dN[:, g:][bad] = 0.0, 0.0, 0.0
-    return ShapeValues(N, dN[:, :g], dN[:, g:], count, cond)
+        N[bad], dN_dR[bad], dN_dZ[bad] = 0.0, 0.0, 0.0
+    return ShapeValues(N, dN_dR, dN_dZ, count, cond)
