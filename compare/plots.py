@@ -1,62 +1,492 @@
 """Comparison figures of a run directory (INTERFACE.md "Results layout").
 
 :func:`plot_run` is called at the end of every ``python -m compare run`` and by
-``python -m compare plot DIR``.
+``python -m compare plot DIR``. It writes, in ``DIR/figures/``:
+
+- ``curve.png``: load-displacement curves of the methods present (and the
+  semi-analytic curve of homogeneous uniaxial cases), the EFG-FEM difference below;
+- ``deformed.png`` (q) and ``deformed_p.png``, ``deformed_eps_v_p.png``,
+  ``deformed_rho_rel.png``: deformed shapes at three stages, methods in rows, each
+  TRI6 drawn as four TRI3, the obstacles in place, one colour scale per stage;
+- ``revolved.png``: the final deformed bodies revolved over 270 degrees (pyvista;
+  skipped with a warning if it cannot render);
+- ``contact_pressure.png`` for cases with obstacles;
+
+then ``DIR/metrics.json`` and ``DIR/report.md`` / ``DIR/report.html``.
+matplotlib and pyvista are imported inside the functions.
 """
 
 from __future__ import annotations
 
-import csv
 import logging
 from pathlib import Path
 
 import numpy as np
 
+from compare.metrics import (FIELDS, MethodRun, Snapshot, analytic_force, curve_difference,
+                             load_run_case, load_runs, split_tri6, uniaxial_setup)
+
 log = logging.getLogger(__name__)
 
-METHODS = ("fem", "efg")
+#: label and unit of each plotted field
+FIELD_LABELS = {"q": ("von Mises stress q", "MPa"), "p": ("pressure p", "MPa"),
+                "eps_v_p": ("volumetric plastic strain $\\varepsilon_v^p$", "–"),
+                "rho_rel": ("relative density $\\rho^*$", "–")}
+#: file name of the deformed-shape figure of each field
+DEFORMED_FILES = {"q": "deformed.png", "p": "deformed_p.png",
+                  "eps_v_p": "deformed_eps_v_p.png", "rho_rel": "deformed_rho_rel.png"}
+OBSTACLE_STYLE = dict(facecolor="0.72", edgecolor="0.25", linewidth=1.0, zorder=5)
 
 
-def read_curve(path: Path) -> dict[str, np.ndarray]:
-    """Columns of a ``curve.csv`` as float arrays (empty arrays if it has no rows)."""
-    with open(path, newline="") as f:
-        rows = list(csv.reader(f))
-    if not rows:
-        return {}
-    header, body = rows[0], [r for r in rows[1:] if len(r) == len(rows[0])]
-    data = np.array(body, dtype=float).reshape(len(body), len(header))
-    return {name: data[:, j] for j, name in enumerate(header)}
+def color_range(values) -> tuple[float, float]:
+    """(lo, hi) of the values for a colour or axis scale.
+
+    A field that is constant up to round-off (spread <= 1e-6 of its magnitude) gets
+    c +- 5 % |c| (0..1 if it is zero), so round-off noise never shows as structure.
+    """
+    lo = min(float(np.min(v)) for v in values)
+    hi = max(float(np.max(v)) for v in values)
+    scale = max(abs(lo), abs(hi))
+    if hi - lo <= 1e-6 * scale or scale == 0.0:
+        c = 0.5 * (lo + hi)
+        return (c - 0.05 * abs(c), c + 0.05 * abs(c)) if c != 0.0 else (0.0, 1.0)
+    return lo, hi
 
 
-def methods_present(out: Path) -> list[str]:
-    """The methods of ``out`` that have a curve.csv."""
-    return [m for m in METHODS if (Path(out) / m / "curve.csv").exists()]
+def method_label(run: MethodRun) -> str:
+    """"FEM (TRI6)" / "EFG", with the status if the run did not finish."""
+    from compare.plotting import STYLE
+
+    label = STYLE[run.method]["label"]
+    return label if run.finished else f"{label} — {run.status}"
 
 
-def plot_curve(out: Path) -> Path | None:
-    """``out/figures/curve.png``: force against displacement of each method."""
-    from compare.plotting import STYLE, new_figure, save
+# ---------------------------------------------------------------- load curve
 
-    methods = methods_present(out)
-    if not methods:
-        log.warning("%s: no curve.csv of any method; no curve figure", out)
+def plot_curve(out: Path, runs: dict[str, MethodRun], case=None) -> Path | None:
+    """``figures/curve.png``: force against displacement, the difference below.
+
+    The lower panel shows (F_EFG - F_FEM) / max|F_FEM| on the common displacements
+    (:func:`compare.metrics.curve_difference`); with one method only and a
+    semi-analytic curve it shows that method against the semi-analytic one.
+    """
+    from compare.plotting import STYLE, new_figure, note, save
+
+    have = {m: r for m, r in runs.items() if r.has_curve}
+    if not have:
+        log.warning("%s: no converged step of any method; no curve figure", out)
         return None
-    fig, ax = new_figure(width=5.5, height=4.0)
-    for m in methods:
-        c = read_curve(Path(out) / m / "curve.csv")
-        if c:
-            ax.plot(np.abs(c["displacement"]), c["force"], **STYLE[m])
-    ax.set_xlabel("displacement of the obstacle |u| (mm)")
-    ax.set_ylabel("force (N)")
-    ax.legend()
+    d_max = max(float(r.curve["displacement"].max()) for r in have.values())
+    d_min = min(0.0, min(float(r.curve["displacement"].min()) for r in have.values()))
+    analytic = None
+    if case is not None and uniaxial_setup(case) is not None:
+        d_a = np.linspace(d_min, d_max, 200)
+        try:
+            analytic = (d_a, analytic_force(case, d_a))
+        except Exception as e:
+            log.warning("semi-analytic curve failed: %s", e)
+
+    diff, diff_label = None, ""
+    if "fem" in have and "efg" in have:
+        cf, ce = have["fem"].curve, have["efg"].curve
+        diff = curve_difference(cf["displacement"], cf["force"], ce["displacement"], ce["force"])
+        diff_label = "EFG − FEM"
+    elif analytic is not None:
+        (m, r), = have.items()
+        d = r.curve["displacement"]
+        diff = curve_difference(d, analytic_force(case, d), d, r.curve["force"])
+        diff_label = f"{m.upper()} − semi-analytic"
+
+    fig, axes = new_figure(nrows=2, width=5.6, height=2.4, sharex=True,
+                           gridspec_kw=dict(height_ratios=[2.2, 1.0]))
+    ax, axd = axes
+    for m, r in have.items():
+        c = r.curve
+        style = dict(STYLE[m], label=method_label(r))
+        ax.plot(c["displacement"], c["force"], marker="o", markersize=2.5, **style)
+    if analytic is not None:
+        ax.plot(*analytic, **STYLE["analytic"])
+    ax.set_ylabel("force on the obstacle (N, total over 2π)")
+    name = case.case.name if case is not None else Path(out).name
+    ax.set_title(f"{name}: load–displacement")
+    ax.legend(loc="best")
+    if diff is not None:
+        axd.plot(diff["displacement"], 100.0 * diff["difference"], color="0.2")
+        axd.axhline(0.0, color="0.6", linewidth=0.8)
+        axd.set_ylabel("difference (% of peak)", fontsize=8.5)
+        axd.set_title(f"{diff_label}: max {100 * diff['max']:.3g} %, "
+                      f"RMS {100 * diff['rms']:.3g} % of the reference peak force",
+                      fontsize=8.5)
+    else:
+        axd.text(0.5, 0.5, "one method only: no difference", ha="center", va="center",
+                 transform=axd.transAxes, color="0.4")
+        axd.set_yticks([])
+    axd.set_xlabel("displacement of the obstacle along its motion (mm)")
+    if case is not None and case.material.model == "crushable_foam" \
+            and case.material.hardening.kind == "analytic":
+        from compare.plotting import ILLUSTRATIVE
+
+        note(fig, ILLUSTRATIVE)
     return save(fig, Path(out) / "figures" / "curve.png")
 
 
-def plot_run(out: Path) -> list[Path]:
-    """All figures of the run directory ``out``; returns the paths written."""
-    out = Path(out)
+# ---------------------------------------------------------------- obstacles
+
+def _obstacle_patches(o, t: float, box: tuple[float, float, float, float]):
+    """Matplotlib artists of the case obstacle ``o`` at time t inside box (x0, x1, z0, z1).
+
+    Plates are bands on their far side, spheres half discs (R >= 0), punches their
+    profile, polylines their line.
+    """
+    from matplotlib.patches import Polygon, Wedge
+
+    x0, x1, z0, z1 = box
+    span = max(x1 - x0, z1 - z0)
+    off = np.asarray(o.displacement, dtype=float) * t
+    if o.kind == "plate":
+        p = np.asarray(o.point, dtype=float) + off
+        n = np.asarray(o.normal, dtype=float) / np.hypot(*o.normal)
+        d = np.array([n[1], -n[0]])
+        L, th = 2.0 * span, 0.04 * span
+        a, b = p - L * d, p + L * d
+        return [Polygon([a, b, b - th * n, a - th * n], closed=True, **OBSTACLE_STYLE)]
+    if o.kind == "sphere":
+        c = np.asarray(o.center, dtype=float) + off
+        return [Wedge(c, o.radius, -90.0, 90.0, **OBSTACLE_STYLE)]
+    if o.kind == "punch":
+        a, f = o.radius, o.fillet or 0.0
+        zt = o.tip[1] + off[1]
+        top = zt + max(0.15 * span, 2.0 * f)
+        ang = np.linspace(-np.pi / 2, 0.0, 12)
+        arc = np.column_stack([a - f + f * np.cos(ang), zt + f + f * np.sin(ang)])
+        pts = np.vstack([[0.0, zt], arc, [a, top], [0.0, top]])
+        return [Polygon(pts, closed=True, **OBSTACLE_STYLE)]
+    if o.kind == "polyline":
+        from matplotlib.lines import Line2D
+
+        p = np.asarray(o.points, dtype=float) + off
+        return [Line2D(p[:, 0], p[:, 1], color="0.25", linewidth=2.5, zorder=5)]
+    return []
+
+
+def _obstacle_extent(o, t: float, span: float) -> np.ndarray:
+    """Points the axes must contain for the obstacle at t (the part near the body)."""
+    off = np.asarray(o.displacement, dtype=float) * t
+    if o.kind == "plate":
+        p = np.asarray(o.point, dtype=float) + off
+        n = np.asarray(o.normal, dtype=float) / np.hypot(*o.normal)
+        return np.array([p, p - 0.05 * span * n])
+    if o.kind == "sphere":
+        c = np.asarray(o.center, dtype=float) + off
+        r = o.radius
+        return np.array([c + [0, -r], c + [r, 0], c + [0, r]])
+    if o.kind == "punch":
+        zt = o.tip[1] + off[1]
+        return np.array([[0.0, zt], [o.radius, zt + max(0.15 * span, 2 * (o.fillet or 0))]])
+    return np.empty((0, 2))
+
+
+# ---------------------------------------------------------------- deformed shapes
+
+def select_stages(runs: dict[str, MethodRun], n: int = 3) -> list[float]:
+    """Up to ``n`` snapshot times: the last one reached and about 1/n, 2/n, ... of it."""
+    times = sorted({t for r in runs.values() for t, _ in r.snapshots if t > 0})
+    if not times:
+        times = sorted({t for r in runs.values() for t, _ in r.snapshots})
+    if not times:
+        return []
+    t_end = times[-1]
+    picked = []
+    for k in range(1, n + 1):
+        target = t_end * k / n
+        t = min(times, key=lambda s: abs(s - target))
+        if t not in picked:
+            picked.append(t)
+    return picked
+
+
+def _nearest_snapshot(run: MethodRun, t: float) -> Snapshot | None:
+    if not run.snapshots:
+        return None
+    i = int(np.argmin([abs(s - t) for s, _ in run.snapshots]))
+    return run.snapshot(i)
+
+
+def _limits(snaps: list[Snapshot], case, times: list[float]) -> tuple[float, ...]:
+    pts = np.vstack([s.x for s in snaps] + [np.zeros((1, 2))])
+    x0, x1 = min(0.0, pts[:, 0].min()), pts[:, 0].max()
+    z0, z1 = pts[:, 1].min(), pts[:, 1].max()
+    span = max(x1 - x0, z1 - z0)
+    if case is not None:
+        extra = [_obstacle_extent(o, t, span) for o in case.obstacle for t in times]
+        extra = [e for e in extra if len(e)]
+        if extra:
+            e = np.vstack(extra)
+            z0, z1 = min(z0, e[:, 1].min()), max(z1, e[:, 1].max())
+            x1 = max(x1, e[:, 0].max())
+    m = 0.03 * max(x1 - x0, z1 - z0)
+    return x0 - m, x1 + m, z0 - m, z1 + m
+
+
+def plot_deformed(out: Path, runs: dict[str, MethodRun], case=None,
+                  fields=FIELDS, stages: int = 3) -> list[Path]:
+    """Deformed shapes coloured by each field: one figure per field.
+
+    Rows: methods; columns: the stages of :func:`select_stages` (each panel states its
+    own t). One colour scale per column, shared between the methods; the cells are the
+    four TRI3 of each TRI6 (:func:`compare.metrics.split_tri6`) on the current
+    positions x = X + u, shaded linearly between the nodal values.
+    """
+    import matplotlib.tri as mtri
+    from matplotlib.ticker import MaxNLocator
+    from compare.plotting import new_figure, save
+
+    with_snaps = {m: r for m, r in runs.items() if r.snapshots}
+    times = select_stages(with_snaps, stages)
+    if not times:
+        log.warning("%s: no field snapshots; no deformed-shape figures", out)
+        return []
+    grid = {m: [_nearest_snapshot(r, t) for t in times] for m, r in with_snaps.items()}
+    all_snaps = [s for row in grid.values() for s in row]
+    box = _limits(all_snaps, case, times)
+    width, height = box[1] - box[0], box[3] - box[2]
+    panel_w = float(np.clip(2.6 * width / height, 1.7, 4.2))
+    panel_h = panel_w * height / width + 0.55
     written = []
-    p = plot_curve(out)
-    if p is not None:
-        written.append(p)
+    for name in fields:
+        if not all(name in s.data for s in all_snaps):
+            log.warning("deformed shapes: field %r missing in some snapshot; skipped", name)
+            continue
+        label, unit = FIELD_LABELS.get(name, (name, ""))
+        nrows, ncols = len(grid), len(times)
+        fig, axes = new_figure(ncols=ncols, nrows=nrows, width=panel_w, height=panel_h)
+        axes = np.asarray(axes).reshape(nrows, ncols)
+        for j in range(ncols):
+            col = [grid[m][j] for m in grid]
+            lo, hi = color_range([s.data[name] for s in col])
+            for i, (m, snap) in enumerate(zip(grid, col)):
+                ax = axes[i, j]
+                x = snap.x
+                tri = mtri.Triangulation(x[:, 0], x[:, 1], split_tri6(snap.cells))
+                im = ax.tripcolor(tri, snap.data[name], shading="gouraud", cmap="viridis",
+                                  vmin=lo, vmax=hi, rasterized=True)
+                if len(snap.cells) <= 1500:
+                    ax.triplot(tri, color="white", linewidth=0.15, alpha=0.5)
+                if case is not None:
+                    for o in case.obstacle:
+                        for patch in _obstacle_patches(o, snap.t, box):
+                            ax.add_artist(patch)
+                ax.set_xlim(box[0], box[1])
+                ax.set_ylim(box[2], box[3])
+                ax.set_aspect("equal")
+                ax.grid(False)
+                ax.set_title(f"{method_label(runs[m])}, t = {snap.t:.3g}", fontsize=8.5)
+                if i == nrows - 1:
+                    ax.set_xlabel("r (mm)")
+                if j == 0:
+                    ax.set_ylabel("z (mm)")
+            cb = fig.colorbar(im, ax=list(axes[:, j]), orientation="horizontal",
+                              fraction=0.06, pad=0.02, aspect=25)
+            cb.set_label(f"{name} ({unit})" if unit != "–" else f"{name} (–)", fontsize=8)
+            cb.ax.xaxis.set_major_locator(MaxNLocator(nbins=4))
+            cb.ax.tick_params(labelsize=7)
+        fig.suptitle(f"{label} on the deformed shape\n(one colour scale per column)",
+                     fontsize=9.5)
+        written.append(save(fig, Path(out) / "figures" / DEFORMED_FILES.get(
+            name, f"deformed_{name}.png")))
+    return written
+
+
+# ---------------------------------------------------------------- revolved 3D view
+
+def revolved_polydata(snap: Snapshot, name: str = "q", angle: float = 270.0,
+                      resolution: int = 54):
+    """The deformed R-Z mesh (four TRI3 per TRI6, in the x-z plane) revolved about z
+    over ``angle`` degrees, capped (the cut faces show the inside), carrying ``name``."""
+    import pyvista as pv
+
+    x = snap.x
+    pts = np.column_stack([x[:, 0], np.zeros(len(x)), x[:, 1]])
+    tri = split_tri6(snap.cells)
+    faces = np.column_stack([np.full(len(tri), 3), tri]).ravel()
+    mesh = pv.PolyData(pts, faces=faces)
+    mesh.point_data[name] = snap.data[name]
+    return mesh.extrude_rotate(resolution=resolution, angle=angle, capping=True)
+
+
+def plot_revolved(out: Path, runs: dict[str, MethodRun], name: str = "q") -> Path | None:
+    """``figures/revolved.png``: the final deformed bodies in 3D, side by side.
+
+    Any failure (no pyvista, no off-screen rendering) logs a warning and returns None.
+    """
+    with_snaps = {m: r for m, r in runs.items() if r.snapshots}
+    if not with_snaps:
+        return None
+    path = Path(out) / "figures" / "revolved.png"
+    try:
+        import pyvista as pv
+
+        snaps = {m: r.snapshot(-1) for m, r in with_snaps.items()}
+        if not all(name in s.data for s in snaps.values()):
+            log.warning("revolved view: no field %r; skipped", name)
+            return None
+        lo, hi = color_range([s.data[name] for s in snaps.values()])
+        n = len(snaps)
+        pl = pv.Plotter(off_screen=True, shape=(1, n), window_size=(460 * n, 460),
+                        border=False)
+        label, unit = FIELD_LABELS.get(name, (name, ""))
+        for j, (m, s) in enumerate(snaps.items()):
+            pl.subplot(0, j)
+            body = revolved_polydata(s, name)
+            pl.add_mesh(body, scalars=name, clim=(lo, hi), cmap="viridis",
+                        show_scalar_bar=(j == n - 1),
+                        scalar_bar_args=dict(title=f"{name} ({unit})", n_labels=4,
+                                             fmt="%.3g", vertical=True, position_x=0.84,
+                                             position_y=0.2, height=0.6, width=0.08,
+                                             title_font_size=14, label_font_size=12))
+            pl.add_text(f"{method_label(runs[m])}, t = {s.t:.3g}", font_size=10,
+                        color="black")
+            b = body.bounds
+            size = max(b[1] - b[0], b[5] - b[4])
+            zc = 0.5 * (b[4] + b[5])
+            pl.camera_position = [(1.6 * size, -1.6 * size, zc + 1.1 * size), (0, 0, zc),
+                                  (0, 0, 1)]
+        pl.set_background("white")
+        path.parent.mkdir(parents=True, exist_ok=True)
+        pl.screenshot(str(path))
+        pl.close()
+    except Exception as e:  # rendering is optional: never fail a run for it
+        log.warning("revolved view skipped: %s", e)
+        return None
+    log.info("wrote %s", path)
+    return path
+
+
+# ---------------------------------------------------------------- contact boundary
+
+def contact_profile(snap: Snapshot, case, edges: dict[str, np.ndarray]) -> dict | None:
+    """The boundary edge in contact with the case's first obstacle at ``snap.t``.
+
+    Among the edges other than the axis, picks the one with the most nodes whose
+    gap to the obstacle is <= 2 tol_gap (negative = penetration of the penalty);
+    returns its nodes in edge order with their current coordinates, gap, and the
+    nodal values ``t_N`` if the snapshot has that array, else the pressure ``p``.
+    """
+    from foamfe.contact.term import make_obstacle
+
+    if not case.obstacle:
+        return None
+    ob = make_obstacle(case.obstacle[0])
+    tol = 2.0 * case.contact.tol_gap
+    best = None
+    for name, e in edges.items():
+        if name == "axis":
+            continue
+        nodes = np.concatenate([[e[0, 0]], np.column_stack([e[:, 2], e[:, 1]]).ravel()])
+        g = ob.project(snap.x[nodes], snap.t).g
+        count = int(np.sum(g <= tol))
+        if count and (best is None or count > best[2]):
+            best = (name, nodes, count, g)
+    if best is None:
+        return None
+    name, nodes, _, g = best
+    key = "t_N" if "t_N" in snap.data else "p"
+    return dict(edge=name, nodes=nodes, x=snap.x[nodes], gap=g, in_contact=g <= tol,
+                key=key, value=snap.data[key][nodes])
+
+
+def plot_contact_pressure(out: Path, runs: dict[str, MethodRun], case) -> Path | None:
+    """``figures/contact_pressure.png``: along the contact edge at the final state.
+
+    If the snapshots carry a nodal normal traction ``t_N`` it is plotted; otherwise the
+    nodal pressure p = -tr(tau)/3 at the boundary nodes, a proxy (the contact traction
+    itself is not in the results) — the axis label says which.
+    """
+    from compare.plotting import STYLE, new_figure, save
+    from foamfe.case import build_mesh
+
+    if case is None or not case.obstacle:
+        return None
+    with_snaps = {m: r for m, r in runs.items() if r.snapshots}
+    if not with_snaps:
+        return None
+    mesh = build_mesh(case)
+    profiles = {}
+    for m, r in with_snaps.items():
+        s = r.snapshot(-1)
+        if s.X.shape != mesh.nodes.shape or not np.allclose(s.X, mesh.nodes, atol=1e-9):
+            log.warning("contact figure: %s nodes differ from the case mesh; skipped", m)
+            continue
+        prof = contact_profile(s, case, mesh.edges)
+        if prof is not None:
+            profiles[m] = (s, prof)
+    if not profiles:
+        log.warning("contact figure: no boundary node in contact at the final state")
+        return None
+    fig, ax = new_figure(width=5.6, height=3.6)
+    key = next(iter(profiles.values()))[1]["key"]
+    for m, (s, prof) in profiles.items():
+        horizontal = prof["edge"] in ("top", "bottom")
+        coord = prof["x"][:, 0] if horizontal else prof["x"][:, 1]
+        order = np.argsort(coord)
+        c, v, inc = coord[order], prof["value"][order], prof["in_contact"][order]
+        ax.plot(c, v, **dict(STYLE[m], label=f"{method_label(runs[m])}, t = {s.t:.3g}"))
+        ax.plot(c[inc], v[inc], linestyle="none", marker="o", markersize=3,
+                color=STYLE[m]["color"])
+    lo, hi = color_range([prof["value"] for _, prof in profiles.values()])
+    pad = 0.05 * (hi - lo)
+    ax.set_ylim(lo - pad, hi + pad)
+    ax.ticklabel_format(axis="y", useOffset=False)
+    edge = next(iter(profiles.values()))[1]["edge"]
+    ax.set_xlabel(("current radius r" if edge in ("top", "bottom") else "current height z")
+                  + f" along the '{edge}' edge (mm)")
+    if key == "t_N":
+        ax.set_ylabel("normal contact traction $t_N$ (MPa)")
+        ax.set_title(f"contact traction against '{case.obstacle[0].name}' (final state)")
+    else:
+        ax.set_ylabel("pressure p at the boundary nodes (MPa)")
+        ax.set_title(f"pressure p along the edge touching '{case.obstacle[0].name}'\n"
+                     "(proxy: the contact traction is not in the results)", fontsize=9)
+    ax.plot([], [], linestyle="none", marker="o", markersize=3, color="0.3",
+            label=f"nodes in contact (gap ≤ {2 * case.contact.tol_gap:g} mm)")
+    ax.legend(loc="best")
+    return save(fig, Path(out) / "figures" / "contact_pressure.png")
+
+
+# ---------------------------------------------------------------- everything
+
+def plot_run(out: Path) -> list[Path]:
+    """All figures of the run directory ``out``, then metrics.json and the report.
+
+    Each figure is independent: one that fails is logged (warning) and skipped, so a
+    finished run is never lost to a plotting problem. Returns the paths written.
+    """
+    out = Path(out)
+    runs = load_runs(out)
+    case = load_run_case(out)
+    if not runs:
+        log.warning("%s: no method results found; nothing to plot", out)
+    written: list[Path] = []
+    jobs = [("load curve", lambda: plot_curve(out, runs, case)),
+            ("deformed shapes", lambda: plot_deformed(out, runs, case)),
+            ("revolved view", lambda: plot_revolved(out, runs)),
+            ("contact pressure", lambda: plot_contact_pressure(out, runs, case))]
+    for what, job in jobs:
+        try:
+            res = job()
+        except Exception as e:
+            log.warning("%s figure failed: %s: %s", what, type(e).__name__, e)
+            log.debug("traceback", exc_info=True)
+            continue
+        written += [p for p in (res if isinstance(res, list) else [res]) if p is not None]
+    try:
+        from compare.metrics import write_metrics
+        from compare.report import write_report
+
+        metrics_path = write_metrics(out, runs, case)
+        written.append(metrics_path)
+        written += write_report(out, runs=runs, case=case)
+    except Exception as e:
+        log.warning("metrics/report failed: %s: %s", type(e).__name__, e)
+        log.debug("traceback", exc_info=True)
     return written

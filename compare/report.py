@@ -1,0 +1,259 @@
+"""The run report: ``DIR/report.md`` and ``DIR/report.html`` with the same content.
+
+The report is built once as a list of blocks (heading, paragraph, table, image) and
+rendered twice, to Markdown and to a self-contained HTML page (inline CSS, images by
+relative links ``figures/*.png``, so the directory can be moved or zipped as a whole).
+"""
+
+from __future__ import annotations
+
+import html
+import json
+import logging
+import platform
+import tomllib
+from pathlib import Path
+
+log = logging.getLogger(__name__)
+
+FIGURES = [("curve.png", "Load–displacement curves (lower panel: difference)"),
+           ("deformed.png", "Deformed shapes coloured by q"),
+           ("deformed_p.png", "Deformed shapes coloured by p"),
+           ("deformed_eps_v_p.png", "Deformed shapes coloured by the volumetric plastic strain"),
+           ("deformed_rho_rel.png", "Deformed shapes coloured by the relative density"),
+           ("revolved.png", "Final deformed bodies revolved about the axis (270°)"),
+           ("contact_pressure.png", "Along the contact boundary at the final state")]
+
+
+def software_versions() -> dict[str, str]:
+    """Versions of python, numpy, scipy, scikit-fem, meshio, matplotlib and foamfe."""
+    import importlib
+
+    out = {"python": platform.python_version()}
+    for label, mod in (("numpy", "numpy"), ("scipy", "scipy"), ("scikit-fem", "skfem"),
+                       ("meshio", "meshio"), ("matplotlib", "matplotlib"),
+                       ("foamfe", "foamfe")):
+        try:
+            out[label] = str(getattr(importlib.import_module(mod), "__version__", "?"))
+        except Exception:  # a missing optional package is reported, not fatal
+            out[label] = "not installed"
+    return out
+
+
+def fmt(v, digits: int = 4) -> str:
+    """A compact string for a table cell (numbers to ``digits`` significant digits)."""
+    if v is None:
+        return "–"
+    if isinstance(v, bool):
+        return "yes" if v else "no"
+    if isinstance(v, int):
+        return str(v)
+    if isinstance(v, float):
+        return f"{v:.{digits}g}"
+    if isinstance(v, (list, tuple)):
+        return "[" + ", ".join(fmt(x, digits) for x in v) + "]"
+    return str(v)
+
+
+def pct(v) -> str:
+    """A fraction as a percentage, or "–"."""
+    return "–" if v is None else f"{100.0 * v:.3g} %"
+
+
+def flatten_case(data: dict, prefix: str = "") -> list[tuple[str, str]]:
+    """(section.key, value) rows of a parsed case.toml; arrays of tables get an index."""
+    rows = []
+    for k, v in data.items():
+        key = f"{prefix}{k}"
+        if isinstance(v, dict):
+            rows += flatten_case(v, key + ".")
+        elif isinstance(v, list) and v and all(isinstance(x, dict) for x in v):
+            for i, item in enumerate(v):
+                rows += flatten_case(item, f"{key}.{i}.")
+        else:
+            rows.append((key, fmt(v, 6)))
+    return rows
+
+
+# ---------------------------------------------------------------- content
+
+def report_blocks(out: Path, metrics: dict, case_data: dict | None) -> list[tuple]:
+    """The report as blocks: ("h", level, text), ("p", text), ("table", header, rows),
+    ("img", file, caption)."""
+    out = Path(out)
+    name = metrics.get("case", out.name)
+    b: list[tuple] = [("h", 1, f"Run report: {name}")]
+    desc = (case_data or {}).get("case", {}).get("description", "")
+    if desc:
+        b.append(("p", desc))
+    methods = metrics.get("methods", {})
+    if not methods:
+        b.append(("p", "No results of any method were found in this directory."))
+    stopped = metrics.get("stopped_early", [])
+    for m in stopped:
+        mm = methods[m]
+        b.append(("p", f"**{m.upper()} stopped early**: status {mm['status']}"
+                       f" ({mm.get('reason') or 'no reason given'}), last converged "
+                       f"t = {fmt(mm.get('t_final'))}. Its results and every comparison "
+                       "below cover only the range it reached."))
+    if len(methods) == 1:
+        b.append(("p", f"Only {next(iter(methods)).upper()} is present: no FEM–EFG "
+                       "differences."))
+
+    b.append(("h", 2, "Cost and load"))
+    keys = [("status", "status"), ("reason", "reason"), ("dofs", "DOFs"),
+            ("cells", "cells"), ("points", "volume points"), ("steps", "steps"),
+            ("newton_iterations", "Newton iterations"), ("wall_time", "wall time (s)"),
+            ("t_final", "last t"), ("final_displacement", "final displacement (mm)"),
+            ("final_force", "final force (N)"), ("peak_force", "peak force (N)"),
+            ("peak_displacement", "at displacement (mm)"), ("snapshots", "field snapshots")]
+    order = list(methods)
+    b.append(("table", ["quantity"] + [m.upper() for m in order],
+              [[label] + [fmt(methods[m].get(k)) for m in order] for k, label in keys]))
+
+    cmp = metrics.get("comparison")
+    if cmp:
+        b.append(("h", 2, "EFG against FEM"))
+        rows = []
+        c = cmp.get("curve")
+        if c:
+            rows.append(["force difference, max / FEM peak", pct(c["max"])])
+            rows.append(["force difference, RMS / FEM peak", pct(c["rms"])])
+            rows.append(["compared displacement range (mm)", fmt(c["range"])])
+        else:
+            rows.append(["force difference", "– (no common displacement range)"])
+        for key, label in (("peak_force", "peak force"), ("final_force", "final force")):
+            f = cmp.get(key)
+            if f:
+                rel = f.get("relative")
+                note = "" if f.get("same_displacement", True) else \
+                    " (not at the same displacement: not compared)"
+                rows.append([f"{label}: FEM / EFG (N)", f"{fmt(f['fem'])} / {fmt(f['efg'])}"])
+                rows.append([f"{label}: (EFG − FEM) / FEM", pct(rel) + note])
+        b.append(("table", ["curve metric", "value"], rows))
+        fields = cmp.get("fields")
+        if fields:
+            b.append(("p", f"Nodal fields at t = {fmt(fields['t'])} (the last snapshot both "
+                           "methods wrote), on the shared nodes. Relative L2 = "
+                           "√(Σ w_I |EFG − FEM|² / Σ w_I |FEM|²) with lumped nodal "
+                           "volumes w_I; max = largest nodal |EFG − FEM|."))
+            frows = [[n, fmt(v["max"]), pct(v["rel_l2"]), fmt(v["ref_max"])]
+                     for n, v in fields.items() if n != "t"]
+            b.append(("table", ["field", "max |EFG − FEM|", "relative L2", "max |FEM|"],
+                      frows))
+        else:
+            b.append(("p", "No common field snapshot: fields not compared."))
+
+    an = metrics.get("analytic")
+    if an:
+        b.append(("h", 2, "Against the semi-analytic solution"))
+        b.append(("p", "Homogeneous uniaxial stress (frictionless plates on a cylinder): "
+                       "F = τ_zz π R₀² / λ_z from the scalar uniaxial solution of the "
+                       "material model."))
+        b.append(("table", ["method", "max |F − F_a| / peak", "RMS / peak", "range (mm)"],
+                  [[m.upper(), pct(v["max"]), pct(v["rms"]), fmt(v["range"])]
+                   for m, v in an.items() if v]))
+
+    b.append(("h", 2, "Figures"))
+    figs = [(f, cap) for f, cap in FIGURES if (out / "figures" / f).exists()]
+    if not figs:
+        b.append(("p", "No figures were produced."))
+    for f, cap in figs:
+        b.append(("img", f"figures/{f}", cap))
+
+    if case_data:
+        b.append(("h", 2, "Case parameters (case.toml as run)"))
+        b.append(("table", ["key", "value"],
+                  [[k, v] for k, v in flatten_case(case_data) if k != "case.description"]))
+    b.append(("h", 2, "Software"))
+    b.append(("table", ["package", "version"], [[k, v] for k, v in software_versions().items()]))
+    return b
+
+
+# ---------------------------------------------------------------- renderers
+
+def _md_cell(s: str) -> str:
+    return str(s).replace("|", "\\|").replace("\n", " ")
+
+
+def render_markdown(blocks: list[tuple]) -> str:
+    """Markdown text of the blocks."""
+    lines: list[str] = []
+    for blk in blocks:
+        kind = blk[0]
+        if kind == "h":
+            lines += ["#" * blk[1] + " " + blk[2], ""]
+        elif kind == "p":
+            lines += [blk[1], ""]
+        elif kind == "table":
+            header, rows = blk[1], blk[2]
+            lines.append("| " + " | ".join(_md_cell(h) for h in header) + " |")
+            lines.append("|" + "|".join("---" for _ in header) + "|")
+            lines += ["| " + " | ".join(_md_cell(c) for c in r) + " |" for r in rows]
+            lines.append("")
+        elif kind == "img":
+            lines += [f"![{blk[2]}]({blk[1]})", "", f"*{blk[2]}*", ""]
+    return "\n".join(lines).rstrip() + "\n"
+
+
+_CSS = """body{font-family:system-ui,sans-serif;max-width:60rem;margin:2rem auto;padding:0 1rem;
+color:#222;line-height:1.45}table{border-collapse:collapse;margin:.6rem 0 1.2rem}
+th,td{border:1px solid #ccc;padding:.25rem .6rem;text-align:left;font-size:.9rem}
+th{background:#f0f0f0}figure{margin:1rem 0}img{max-width:100%}
+figcaption{font-style:italic;color:#555;font-size:.9rem}"""
+
+
+def _inline(text: str) -> str:
+    """Escape, then turn **bold** into <strong> (the only inline markup used)."""
+    parts = html.escape(text).split("**")
+    return "".join(f"<strong>{p}</strong>" if i % 2 else p for i, p in enumerate(parts))
+
+
+def render_html(blocks: list[tuple], title: str) -> str:
+    """A self-contained HTML page of the blocks (inline CSS, relative image links)."""
+    body: list[str] = []
+    for blk in blocks:
+        kind = blk[0]
+        if kind == "h":
+            body.append(f"<h{blk[1]}>{html.escape(blk[2])}</h{blk[1]}>")
+        elif kind == "p":
+            body.append(f"<p>{_inline(blk[1])}</p>")
+        elif kind == "table":
+            head = "".join(f"<th>{html.escape(str(h))}</th>" for h in blk[1])
+            rows = "".join("<tr>" + "".join(f"<td>{html.escape(str(c))}</td>" for c in r)
+                           + "</tr>" for r in blk[2])
+            body.append(f"<table><thead><tr>{head}</tr></thead><tbody>{rows}</tbody></table>")
+        elif kind == "img":
+            src, cap = html.escape(blk[1], quote=True), html.escape(blk[2])
+            body.append(f'<figure><img src="{src}" alt="{cap}"><figcaption>{cap}'
+                        "</figcaption></figure>")
+    return ("<!DOCTYPE html>\n<html lang=\"en\"><head><meta charset=\"utf-8\">"
+            f"<title>{html.escape(title)}</title><style>{_CSS}</style></head><body>\n"
+            + "\n".join(body) + "\n</body></html>\n")
+
+
+def write_report(out: Path, metrics: dict | None = None, runs=None, case=None) -> list[Path]:
+    """Write ``out/report.md`` and ``out/report.html``; returns both paths.
+
+    ``metrics`` defaults to ``out/metrics.json`` (computed if absent).
+    """
+    from compare.metrics import compute_metrics
+
+    out = Path(out)
+    if metrics is None:
+        mp = out / "metrics.json"
+        metrics = json.loads(mp.read_text()) if mp.exists() else compute_metrics(out, runs,
+                                                                                 case)
+    case_path = out / "case.toml"
+    case_data = None
+    if case_path.exists():
+        try:
+            case_data = tomllib.loads(case_path.read_text())
+        except tomllib.TOMLDecodeError as e:
+            log.warning("%s: unreadable (%s); report without case parameters", case_path, e)
+    blocks = report_blocks(out, metrics, case_data)
+    md, page = out / "report.md", out / "report.html"
+    md.write_text(render_markdown(blocks))
+    page.write_text(render_html(blocks, f"Run report: {metrics.get('case', out.name)}"))
+    log.info("wrote %s and %s", md, page)
+    return [md, page]
