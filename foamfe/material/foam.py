@@ -126,18 +126,20 @@ class CrushableFoam:
     # -- the computation on one block ----------------------------------------------------------
     def _core(self, F, Fn, be_n, eps_n, tangent, out) -> None:
         prm = self.params
-        bad = ~(np.isfinite(F).all(axis=1) & (F[:, 0] * F[:, 3] - F[:, 1] * F[:, 2] > 0) & (F[:, 4] > 0))
+        Fc = F.T.copy()            # component-first: contiguous rows
+        F11, F12, F21, F22, F33 = Fc
+        with np.errstate(invalid="ignore", over="ignore"):   # inadmissible F is flagged
+            j = F11 * F22 - F12 * F21
+            bad = ~(np.isfinite(Fc).all(axis=0) & (j > 0) & (F33 > 0))
         if bad.any():
-            F = F.copy()
-            F[bad] = _IDENTITY_F
-        F11, F12, F21, F22, F33 = F[:, 0], F[:, 1], F[:, 2], F[:, 3], F[:, 4]
-        j = F11 * F22 - F12 * F21
+            Fc[:, bad] = _IDENTITY_F[:, None]
+            j = F11 * F22 - F12 * F21
 
         # G_n = F_n^-1 b^e_n F_n^-T
-        a11, a12, a21, a22 = Fn[:, 0], Fn[:, 1], Fn[:, 2], Fn[:, 3]
+        a11, a12, a21, a22, a33 = Fn.T.copy()
         ijn = 1.0 / (a11 * a22 - a12 * a21)
         i11, i12, i21, i22 = a22 * ijn, -a12 * ijn, -a21 * ijn, a11 * ijn
-        c11, c12, c22 = be_n[:, 0], be_n[:, 1], be_n[:, 2]
+        c11, c12, c22, c33 = be_n.T.copy()
         t11 = i11 * c11 + i12 * c12
         t12 = i11 * c12 + i12 * c22
         t21 = i21 * c11 + i22 * c12
@@ -145,7 +147,7 @@ class CrushableFoam:
         G11 = t11 * i11 + t12 * i12
         G12 = t11 * i21 + t12 * i22
         G22 = t21 * i21 + t22 * i22
-        G33 = be_n[:, 3] / (Fn[:, 4] * Fn[:, 4])
+        G33 = c33 / (a33 * a33)
         detG = (c11 * c22 - c12 * c12) * ijn * ijn
 
         # trial b^e = F G F^T and its logarithm
@@ -294,46 +296,65 @@ class CrushableFoam:
 
     @staticmethod
     def _tangent(A, L, Ms, F33, Ws, ds, dd, ss, P, cdev, fac, a_v, a_e, a_eta, b_v, b_e, b_eta) -> None:
-        """Fill A = dP/dF (n, 5, 5) by the chain rule (see the module docstring)."""
+        """Fill A = dP/dF (n, 5, 5) by the chain rule (see the module docstring).
+
+        Works component-first ((rows, cols, n) arrays: contiguous per entry, no strided
+        broadcasting), then transposes once into A.
+        """
         n = F33.shape[0]
         M11, M12, M21, M22 = Ms
         W11, W12, W21, W22 = Ws
-        # d eps / dF: in-plane rows (11, 12, 22) = L @ d b/dF, hoop row = dF33/F33
-        Je = np.zeros((n, 4, 5))
-        L0, L1, L2 = L[:, :, 0], L[:, :, 1], L[:, :, 2]
-        Je[:, :3, 0] = 2.0 * L0 * M11[:, None] + L1 * M21[:, None]
-        Je[:, :3, 1] = 2.0 * L0 * M12[:, None] + L1 * M22[:, None]
-        Je[:, :3, 2] = L1 * M11[:, None] + 2.0 * L2 * M21[:, None]
-        Je[:, :3, 3] = L1 * M12[:, None] + 2.0 * L2 * M22[:, None]
-        Je[:, 3, 4] = 1.0 / F33
-        dev = Je[:, 0] + Je[:, 2] + Je[:, 3]                        # d eps_v / dF (n, 5)
-        deta = np.empty((n, 5))                                     # d eta / dF = fac F^-T
-        deta[:, 0], deta[:, 1], deta[:, 2], deta[:, 3], deta[:, 4] = W11, W12, W21, W22, 1.0 / F33
-        deta *= fac[:, None]
-        vol = a_v[:, None] * dev + a_eta[:, None] * deta
-        dvs = b_eta[:, None] * deta
+        # d eps / dF: in-plane rows (11, 12, 22) = L . d b/dF, hoop row = dF33/F33
+        Je = np.zeros((4, 5, n))
+        L0, L1, L2 = L[:, 0], L[:, 1], L[:, 2]
+        Je[:3, 0] = 2.0 * L0 * M11 + L1 * M21
+        Je[:3, 1] = 2.0 * L0 * M12 + L1 * M22
+        Je[:3, 2] = L1 * M11 + 2.0 * L2 * M21
+        Je[:3, 3] = L1 * M12 + 2.0 * L2 * M22
+        iF33 = 1.0 / F33
+        Je[3, 4] = iF33
+        dev = Je[0] + Je[2] + Je[3]                    # d eps_v / dF (5, n)
+        deta = np.empty((5, n))                        # d eta / dF = fac F^-T
+        deta[0], deta[1], deta[2], deta[3], deta[4] = W11, W12, W21, W22, iF33
+        deta *= fac
+        vol = a_v * dev + a_eta * deta
+        dvs = b_eta * deta
         if a_e is not None:
             d11, d12, d22, d33 = ds
-            with np.errstate(divide="ignore", invalid="ignore"):
-                inv = np.where(dd > 0, 1.0 / np.sqrt(np.where(dd > 0, dd, 1.0)), 0.0)
-            nde = ((d11 * inv)[:, None] * Je[:, 0] + (2.0 * d12 * inv)[:, None] * Je[:, 1]
-                   + (d22 * inv)[:, None] * Je[:, 2] + (d33 * inv)[:, None] * Je[:, 3])
-            vol += a_e[:, None] * nde
-            dvs += b_v[:, None] * dev + b_e[:, None] * nde
-        Jt = cdev[:, None, None] * Je
-        Jt += ((vol - (cdev / 3.0)[:, None] * dev)[:, None, :]) * _DELTA[None, :, None]
-        s = np.stack(ss, axis=1)
-        Jt += s[:, :, None] * dvs[:, None, :]
+            pos = dd > 0
+            inv = np.zeros(n)
+            inv[pos] = 1.0 / np.sqrt(dd[pos])
+            nde = (d11 * inv) * Je[0] + (2.0 * d12 * inv) * Je[1] + (d22 * inv) * Je[2] + (d33 * inv) * Je[3]
+            vol += a_e * nde
+            dvs += b_v * dev + b_e * nde
+        Jt = Je
+        Jt *= cdev
+        vol -= (cdev / 3.0) * dev
+        Jt[0] += vol
+        Jt[2] += vol
+        Jt[3] += vol
+        for i in range(4):
+            Jt[i] += ss[i] * dvs
         # dP = d tau F^-T - P dF^T F^-T
-        A[:, 0] = Jt[:, 0] * W11[:, None] + Jt[:, 1] * W21[:, None]
-        A[:, 1] = Jt[:, 0] * W12[:, None] + Jt[:, 1] * W22[:, None]
-        A[:, 2] = Jt[:, 1] * W11[:, None] + Jt[:, 2] * W21[:, None]
-        A[:, 3] = Jt[:, 1] * W12[:, None] + Jt[:, 2] * W22[:, None]
-        A[:, 4] = Jt[:, 3] / F33[:, None]
-        P2 = P[:, :4].reshape(n, 2, 2)
-        W2t = np.stack((W11, W21, W12, W22), axis=1).reshape(n, 2, 2)   # W2t[n, j, l] = W[l, j]
-        A[:, :4, :4] -= (P2[:, :, None, None, :] * W2t[:, None, :, :, None]).reshape(n, 4, 4)
-        A[:, 4, 4] -= P[:, 4] / F33
+        Ac = np.empty((5, 5, n))
+        np.multiply(Jt[0], W11, out=Ac[0])
+        Ac[0] += Jt[1] * W21
+        np.multiply(Jt[0], W12, out=Ac[1])
+        Ac[1] += Jt[1] * W22
+        np.multiply(Jt[1], W11, out=Ac[2])
+        Ac[2] += Jt[2] * W21
+        np.multiply(Jt[1], W12, out=Ac[3])
+        Ac[3] += Jt[2] * W22
+        np.multiply(Jt[3], iF33, out=Ac[4])
+        Pm = ((P[:, 0], P[:, 1]), (P[:, 2], P[:, 3]))
+        Wm = ((W11, W12), (W21, W22))
+        for i in range(2):
+            for j in range(2):
+                for l in range(2):
+                    for k in range(2):
+                        Ac[2 * i + j, 2 * l + k] -= Pm[i][k] * Wm[l][j]
+        Ac[4, 4] -= P[:, 4] * iF33
+        A[:] = Ac.transpose(2, 0, 1)
 
     # -- substepping where the local solve fails -----------------------------------------------
     def _substepped(self, F, state: MaterialState, m: int):

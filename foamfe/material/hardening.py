@@ -15,7 +15,7 @@ from scipy.interpolate import PchipInterpolator
 
 from .parameters import FoamParameters
 
-_EXP_MAX = 700.0  # exp() argument cap: finite values for absurd trial strains
+_EXP_MAX = 250.0  # exp() argument cap: finite (squarable) values for absurd trial strains
 
 
 def _conversion_constants(params: FoamParameters) -> tuple[float, float, float]:

@@ -104,7 +104,8 @@ def solve_local(p_tr: np.ndarray, q_tr: np.ndarray, K: np.ndarray, G: np.ndarray
     for _ in range(max_iter):
         if act.size == 0:
             break
-        r, dr, (_, _, p, q, _, pc, _) = _residual(x, pt, qt, Ka, Ga, en, prm, hard, b2)
+        r, dr, (_, g, p, q, _, pc, _) = _residual(x, pt, qt, Ka, Ga, en, prm, hard, b2)
+        dr = dr + 12.0 * Ga * r / g   # Newton on g^2 r (same root, far less curved)
         pos = r > 0
         lo = np.where(pos, x, lo)
         hi = np.where(pos, hi, x)

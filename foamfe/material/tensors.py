@@ -56,8 +56,8 @@ def log_sym2(b11: np.ndarray, b12: np.ndarray, b22: np.ndarray, D: np.ndarray | 
     ----------
     b11, b12, b22 : (n,) entries of b.
     D : (n,) det b if known more accurately than b11 b22 - b12^2 (e.g. det(F)^2 det G).
-    derivative : also return L (n, 3, 3), L[:, i, j] = d eps_i / d b_j with the orders
-        (11, 12, 22) for both (b12 treated as one independent variable).
+    derivative : also return L (3, 3, n) (component-first), L[i, j] = d eps_i / d b_j with
+        the orders (11, 12, 22) for both (b12 treated as one independent variable).
 
     Returns
     -------
@@ -85,17 +85,17 @@ def log_sym2(b11: np.ndarray, b12: np.ndarray, b22: np.ndarray, D: np.ndarray | 
     k1 = dh * 0.5 * im
     k2 = 0.5 * c * im
     gc = (k1 * gy[0] - k2, k1 * gy[1], k1 * gy[2] - k2)      # grad of c (grad m = (1/2, 0, 1/2))
-    L = np.empty((n, 3, 3))
+    L = np.empty((3, 3, n))
     hc = 0.5 * c
-    L[:, 0, 0] = gq[0] + w * gc[0] + hc
-    L[:, 0, 1] = gq[1] + w * gc[1]
-    L[:, 0, 2] = gq[2] + w * gc[2] - hc
-    L[:, 2, 0] = gq[0] - w * gc[0] - hc
-    L[:, 2, 1] = gq[1] - w * gc[1]
-    L[:, 2, 2] = gq[2] - w * gc[2] + hc
-    L[:, 1, 0] = b12 * gc[0]
-    L[:, 1, 1] = b12 * gc[1] + c
-    L[:, 1, 2] = b12 * gc[2]
+    L[0, 0] = gq[0] + w * gc[0] + hc
+    L[0, 1] = gq[1] + w * gc[1]
+    L[0, 2] = gq[2] + w * gc[2] - hc
+    L[2, 0] = gq[0] - w * gc[0] - hc
+    L[2, 1] = gq[1] - w * gc[1]
+    L[2, 2] = gq[2] - w * gc[2] + hc
+    L[1, 0] = b12 * gc[0]
+    L[1, 1] = b12 * gc[1] + c
+    L[1, 2] = b12 * gc[2]
     return e11, e12, e22, L
 
 
