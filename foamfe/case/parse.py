@@ -158,7 +158,7 @@ def parse_case(text_or_dict: str | dict, source: str = "<string>", *,
         source=source)
 
 
-def _kind(ctx: Context, raw: Any, where: str, key: m.Key, kinds: dict) -> str:
+def _kind(ctx: Context, raw: Any, where: str, key: m.Key) -> str:
     """Read the ``kind`` key of a kind-dependent table first."""
     if not isinstance(raw, dict):
         raise ctx.fail(where, f"expected a table, got {show(raw)}", f"a TOML table {where}")
@@ -173,7 +173,7 @@ def _kind(ctx: Context, raw: Any, where: str, key: m.Key, kinds: dict) -> str:
 
 
 def _geometry(ctx: Context, raw: Any) -> m.Geometry:
-    kind = _kind(ctx, raw, "geometry", m.GEOMETRY_KIND, m.GEOMETRY_KINDS)
+    kind = _kind(ctx, raw, "geometry", m.GEOMETRY_KIND)
     values = read_table(ctx, raw, "geometry", {"kind": m.GEOMETRY_KIND, **m.GEOMETRY_KINDS[kind]})
     g = m.Geometry(**values)
     if kind == "tube" and not g.inner_radius < g.outer_radius:
@@ -202,7 +202,7 @@ def _material(ctx: Context, raw: Any, base_dir: Path) -> m.MaterialSpec:
     keys = {**m.MATERIAL_KEYS, "hardening": m.Key(lambda v: v, {}, "hardening table")}
     values = read_table(ctx, raw, "material", keys)
     hard_raw = values.pop("hardening")
-    kind = _kind(ctx, hard_raw, "material.hardening", m.HARDENING_KIND, m.HARDENING_KINDS)
+    kind = _kind(ctx, hard_raw, "material.hardening", m.HARDENING_KIND)
     hk = {"kind": m.HARDENING_KIND, **m.HARDENING_KINDS[kind]}
     h = read_table(ctx, hard_raw, "material.hardening", hk)
     if kind == "table":
@@ -273,7 +273,7 @@ def _obstacles(ctx: Context, raw: Any, geometry: m.Geometry) -> tuple[m.Obstacle
     out = []
     for i, t in enumerate(_array_of_tables(ctx, raw, "obstacle")):
         where = f"obstacle.{i}"
-        kind = _kind(ctx, t, where, m.OBSTACLE_KIND, m.OBSTACLE_KINDS)
+        kind = _kind(ctx, t, where, m.OBSTACLE_KIND)
         keys = {"kind": m.OBSTACLE_KIND, **m.OBSTACLE_COMMON, **m.OBSTACLE_KINDS[kind]}
         values = read_table(ctx, t, where, keys)
         if values["name"] is None:
