@@ -12,7 +12,6 @@ from dataclasses import dataclass, field
 
 import numpy as np
 import scipy.sparse as sp
-from scipy.spatial import KDTree
 
 from foamfe.discretization import Discretization
 from foamfe.geometry import Mesh6
@@ -20,7 +19,7 @@ from foamfe.points import PointSet
 from foamfe.quadrature import edge_points, volume_points
 
 from .mls import BASES, exponents, mls_shape
-from .support import group_rows, support_radii
+from .support import NodeSearch, group_rows, support_radii
 from .weights import weight_function
 
 log = logging.getLogger(__name__)
@@ -67,13 +66,13 @@ class EFGInfo:
 
 
 def _shape_rows(points: np.ndarray, group: int, nodes: np.ndarray, radii: np.ndarray,
-                degree: int, weight, node_tree: KDTree | None = None) -> dict:
+                degree: int, weight, search: NodeSearch | None = None) -> dict:
     """Rows, shape functions, counts and cond(A) of all points (see ``mls_shape``).
 
     Returns a dict with ``rows`` (n, k) (one row per point, repeated within a group),
     ``N``, ``dN_dR``, ``dN_dZ`` (n, k), ``count``, ``cond`` (n,) and ``valid`` (G, k).
     """
-    rows, valid = group_rows(points, group, nodes, radii, node_tree)
+    rows, valid = group_rows(points, group, nodes, radii, search)
     G, k = rows.shape
     n = G * group
     N, dR, dZ = (np.empty((n, k)) for _ in range(3))
@@ -184,14 +183,14 @@ def efg_discretization(mesh: Mesh6, basis: str = "quadratic", support_factor: fl
     nodes = np.asarray(mesh.nodes, dtype=float)
     radii = support_radii(nodes, mesh.cells, support_factor)
 
-    tree = KDTree(nodes)
+    search = NodeSearch(nodes, radii)
 
     def check(label, points, out):
         _check(label, points, out["count"], out["cond"], nodes, radii, support_factor,
                basis, wfun, max_condition)
 
     X, wq, cell, _ = volume_points(nodes, mesh.cells)
-    out = _shape_rows(X, 7, nodes, radii, degree, wfun, tree)
+    out = _shape_rows(X, 7, nodes, radii, degree, wfun, search)
     check("volume", X, out)
     volume = PointSet(X[:, 0].copy(), X[:, 1].copy(), wq, out["rows"], out["N"],
                       out["dN_dR"], out["dN_dZ"], cell, group=7)
@@ -203,7 +202,7 @@ def efg_discretization(mesh: Mesh6, basis: str = "quadratic", support_factor: fl
     boundary, binfo = {}, {}
     if names:
         out = _shape_rows(np.vstack([e[0] for e in sets]), 3, nodes, radii, degree, wfun,
-                          tree)
+                          search)
         start = 0
         for name, (Xe, we, edge, _, normal) in zip(names, sets):
             sl = slice(start, start + len(Xe))
@@ -218,7 +217,7 @@ def efg_discretization(mesh: Mesh6, basis: str = "quadratic", support_factor: fl
                                       group=3, normal=normal)
             binfo[name] = PointInfo(part["count"], part["cond"], k)
 
-    out = _shape_rows(nodes, 1, nodes, radii, degree, wfun, tree)
+    out = _shape_rows(nodes, 1, nodes, radii, degree, wfun, search)
     check("nodal", nodes, out)
     nn = len(nodes)
     keep = out["valid"]  # rows ascending: CSR in canonical order without sorting

@@ -38,21 +38,22 @@ def support_radii(nodes: np.ndarray, cells: np.ndarray, factor: float) -> np.nda
 
 
 def group_rows(points: np.ndarray, group: int, nodes: np.ndarray, radii: np.ndarray,
-               node_tree: KDTree | None = None) -> tuple[np.ndarray, np.ndarray]:
+               search: NodeSearch | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Node ids whose supports cover at least one point of each group.
 
     A node I is a neighbour of point x when :math:`\\|x - x_I\\| < r_I` (the weight
-    vanishes at the support boundary). Candidates come from one KDTree query of the
-    group centres against the nodes with the radius :math:`\\max r_I + \\max \\rho`
-    (:math:`\\rho` the centre-to-point radius of a group), a filter
-    :math:`\\|c - x_I\\| < r_I + \\rho`, then the exact test on every point.
+    vanishes at the support boundary). Candidates come from KDTree queries of the
+    group centres against the nodes (:class:`NodeSearch`) with the filter
+    :math:`\\|c - x_I\\| < r_I + \\rho` (:math:`\\rho` the centre-to-point radius of a
+    group), then the exact test on every point.
 
     Parameters
     ----------
     points : (G*group, 2) integration points, group by group.
     group : points per group.
     nodes : (nn, 2) node coordinates; radii : (nn,) support radii.
-    node_tree : a KDTree of ``nodes`` to reuse (built when None).
+    search : the :class:`NodeSearch` of these nodes and radii to reuse (built when
+        None).
 
     Returns
     -------
@@ -64,7 +65,8 @@ def group_rows(points: np.ndarray, group: int, nodes: np.ndarray, radii: np.ndar
     G, nn = len(xg), len(nodes)
     centre = xg.mean(axis=1)
     rho = np.linalg.norm(xg - centre[:, None], axis=-1).max(axis=1)  # (G,)
-    gid, nid, dist = _candidates(centre, rho, nodes, radii, node_tree)
+    search = NodeSearch(nodes, radii) if search is None else search
+    gid, nid, dist = search.candidates(centre, rho)
     # exact test where the group's disc straddles the support boundary; one
     # point slot at a time so that every gather is one-dimensional
     ri = radii[nid]
@@ -99,24 +101,46 @@ def group_rows(points: np.ndarray, group: int, nodes: np.ndarray, radii: np.ndar
     return rows, valid
 
 
-def _candidates(centre: np.ndarray, rho: np.ndarray, nodes: np.ndarray,
-                radii: np.ndarray, node_tree: KDTree | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Pairs (group, node) with :math:`d = \\|c_g - x_I\\| < r_I + \\rho_g`, and d."""
-    tree = KDTree(centre)
-    if radii.max() <= 2.0 * np.median(radii):
-        # near-uniform supports: one scalar-radius tree-tree query (C speed, no
-        # Python lists) costs less than per-node radii
-        node_tree = KDTree(nodes) if node_tree is None else node_tree
-        pairs = tree.sparse_distance_matrix(node_tree, float(radii.max() + rho.max()),
-                                            output_type="ndarray")
-        gid, nid, dist = pairs["i"].astype(np.intp), pairs["j"].astype(np.intp), pairs["v"]
-    else:
-        # strongly graded supports: per-node radii keep the fine region's candidates few
-        hits = tree.query_ball_point(nodes, radii + rho.max(), return_sorted=False,
-                                     workers=-1)
-        counts = np.fromiter(map(len, hits), dtype=np.intp, count=len(nodes))
-        gid = np.concatenate(hits).astype(np.intp) if counts.sum() else np.zeros(0, np.intp)
-        nid = np.repeat(np.arange(len(nodes)), counts)
-        dist = np.hypot(*(centre[gid] - nodes[nid]).T)
-    near = dist < radii[nid] + rho[gid]
-    return gid[near], nid[near], dist[near]
+class NodeSearch:
+    """KD-trees of the nodes, one per class of similar support radius.
+
+    A tree-tree query with one scalar radius runs at C speed without Python lists,
+    but must use the largest radius of its nodes; grouping the nodes into classes whose
+    radii differ by at most ``ratio`` keeps the candidate discs tight on graded meshes
+    and on meshes whose vertex and mid-edge supports differ (a uniform TRI6 mesh has
+    four radii between 0.5 and 1 times the largest; the classes cut the candidates by
+    a third).
+
+    Parameters
+    ----------
+    nodes : (nn, 2) node coordinates; radii : (nn,) support radii (nodes with
+        r_I = 0 support nothing and are left out).
+    ratio : largest radius ratio within a class.
+    """
+
+    def __init__(self, nodes: np.ndarray, radii: np.ndarray, ratio: float = 1.3):
+        self.nodes, self.radii = nodes, radii
+        ids = np.flatnonzero(radii > 0)
+        cls = np.floor(np.log(radii[ids] / radii[ids].min()) / np.log(ratio) + 1e-9)
+        self.classes = []
+        for c in np.unique(cls):
+            sel = ids[cls == c]
+            self.classes.append((sel, KDTree(nodes[sel]), float(radii[sel].max())))
+
+    def candidates(self, centre: np.ndarray, rho: np.ndarray
+                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Pairs (group, node) with :math:`d = \\|c_g - x_I\\| < r_I + \\rho_g`, and d.
+
+        Parameters
+        ----------
+        centre : (G, 2) group centres; rho : (G,) group radii.
+        """
+        tree = KDTree(centre)
+        parts = []
+        for sel, node_tree, rmax in self.classes:
+            pairs = tree.sparse_distance_matrix(node_tree, rmax + float(rho.max()),
+                                                output_type="ndarray")
+            gid, nid, dist = pairs["i"].astype(np.intp), sel[pairs["j"]], pairs["v"]
+            near = dist < self.radii[nid] + rho[gid]
+            parts.append((gid[near], nid[near], dist[near]))
+        return tuple(np.concatenate(x) for x in zip(*parts))
