@@ -31,10 +31,17 @@ def support_radii(nodes: np.ndarray, cells: np.ndarray, factor: float) -> np.nda
     (nn,) support radii r_I (0 for nodes in no cell).
     """
     x = nodes[cells]  # (nc, nen, 2)
-    d = np.linalg.norm(x[:, :, None, :] - x[:, None, :, :], axis=-1).max(axis=2)
-    rho = np.zeros(len(nodes))
-    np.maximum.at(rho, cells.ravel(), d.ravel())
-    return factor * rho
+    dR = x[:, :, None, 0] - x[:, None, :, 0]
+    dZ = x[:, :, None, 1] - x[:, None, :, 1]
+    d2 = (dR * dR + dZ * dZ).max(axis=2).ravel()  # (nc*nen,) per cell and node
+    # maximum over the cells of each node: sort by node id, reduce each run
+    ids = cells.ravel()
+    order = np.argsort(ids, kind="stable")
+    ids = ids[order]
+    starts = np.flatnonzero(np.r_[True, ids[1:] != ids[:-1]])
+    rho2 = np.zeros(len(nodes))
+    rho2[ids[starts]] = np.maximum.reduceat(d2[order], starts)
+    return factor * np.sqrt(rho2)
 
 
 def group_rows(points: np.ndarray, group: int, nodes: np.ndarray, radii: np.ndarray,
