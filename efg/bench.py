@@ -24,17 +24,21 @@ def setup_report(mesh: Mesh6, basis: str = "quadratic", support_factor: float = 
     -------
     dict with ``seconds`` (best wall time of the whole set-up: supports, neighbour
     search, MLS at volume and boundary points, checks and ``node_values``),
+    ``cpu_seconds`` (best process CPU time, all threads: a steadier figure on a
+    shared machine),
     ``points`` (volume + boundary integration points), ``points_per_second``,
     ``evaluations_per_second`` (also counting the MLS evaluations at the nodes),
     and the :func:`support_statistics` of the volume points.
     """
-    best = float("inf")
+    best = cpu = float("inf")
     for _ in range(max(1, repeat)):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         disc = efg_discretization(mesh, basis=basis, support_factor=support_factor)
         best = min(best, time.perf_counter() - t0)
+        cpu = min(cpu, time.process_time() - c0)
     points = disc.volume.size + sum(b.size for b in disc.boundary.values())
-    out = {"seconds": best, "points": points, "points_per_second": points / best,
+    out = {"seconds": best, "cpu_seconds": cpu, "points": points,
+           "points_per_second": points / best,
            "evaluations_per_second": (points + disc.nnodes) / best,
            "dofs": disc.ndofs}
     out.update(support_statistics(disc))
