@@ -27,12 +27,15 @@ def _check(upd: MaterialUpdate, k: int, what: str) -> None:
 
 
 def _uniaxial_increment(mat, lam_z: float, guesses, state: MaterialState, k: int,
-                        tol: float, max_iter: int = 50) -> tuple[MaterialUpdate, float]:
-    """Solve tau_rr(lam_r) = 0 at fixed lam_z by Newton's method.
+                        tol: float, max_iter: int = 60) -> tuple[MaterialUpdate, float]:
+    """Solve tau_rr(lam_r) = 0 at fixed lam_z by a safeguarded Newton method.
 
     tau_rr = lam_r P_RR, d tau_rr/d lam_r = lam_r (A[RR, RR] + A[RR, TT]) + P_RR
-    (lam_r sits in F_RR and F_TT), with step halving when the update fails or the
-    residual grows. ``guesses`` are starting values tried in order.
+    (lam_r sits in F_RR and F_TT). tau_rr may be non-monotone in lam_r (e.g. nu_p = 0.5,
+    whose admissible window is narrow), so the step always goes downhill in |tau_rr|
+    direction, -tau_rr/|slope|, stays inside the bracket of sign changes found so far
+    (bisection otherwise), and is halved while the update fails. ``guesses`` are
+    starting values tried in order.
     """
     def at(lr: float) -> MaterialUpdate:
         return mat.update(np.array([[lr, 0.0, 0.0, lam_z, lr]]), state, tangent=True)
@@ -41,26 +44,34 @@ def _uniaxial_increment(mat, lam_z: float, guesses, state: MaterialState, k: int
         upd = at(lam_r)
         if not upd.failed[0]:
             break
+    _check(upd, k, f"lam_r = {lam_r:.6g}")
+    lo, hi = -np.inf, np.inf          # tau_rr(lo) < 0 < tau_rr(hi)
     for _ in range(max_iter):
-        _check(upd, k, f"lam_r = {lam_r:.6g}")
         r = upd.state.tau[0, 0]
         scale = max(abs(upd.state.tau[0, 2]), mat.params.p_c0)
         if abs(r) <= tol * scale:
             return upd, lam_r
+        if r < 0:
+            lo = max(lo, lam_r)
+        else:
+            hi = min(hi, lam_r)
         dr = lam_r * (upd.A[0, 0, 0] + upd.A[0, 0, 4]) + upd.P[0, 0]
-        step = -r / dr
+        step = -r / abs(dr) if dr != 0.0 else -np.sign(r) * 1e-3 * lam_r
         if abs(step) <= 2e-15 * lam_r:   # at the round-off floor of tau_rr
             return upd, lam_r
-        for _ in range(30):
-            trial = at(lam_r + step)
-            if not trial.failed[0] and abs(trial.state.tau[0, 0]) < abs(r):
+        new = lam_r + step
+        if not lo < new < hi:
+            new = 0.5 * (lo + hi) if np.isfinite(lo) and np.isfinite(hi) else \
+                lam_r + 0.5 * ((lo if np.isfinite(lo) else hi) - lam_r)
+        for _ in range(40):
+            trial = at(new)
+            if not trial.failed[0]:
                 break
-            step *= 0.5
+            new = 0.5 * (lam_r + new)
         else:
-            raise RuntimeError(f"run_path: increment {k}: no descent for tau_rr = 0 "
+            raise RuntimeError(f"run_path: increment {k}: no admissible lateral stretch "
                                f"(lam_z = {lam_z:.6g}, lam_r = {lam_r:.6g})")
-        lam_r += step
-        upd = trial
+        lam_r, upd = new, trial
     raise RuntimeError(f"run_path: increment {k}: tau_rr = 0 not reached in {max_iter} "
                        f"iterations (residual {upd.state.tau[0, 0]:.3e} MPa)")
 
