@@ -216,7 +216,8 @@ def mls_shape(xp: np.ndarray, xn: np.ndarray, rn: np.ndarray, valid: np.ndarray,
         A[:, :, ~ok] = np.eye(m)[..., None]  # these points are rejected below
     Ainv, pd = spd_inverse(A)
     ok &= pd
-    cond = np.abs(A).sum(axis=0).max(axis=0) * np.abs(Ainv).sum(axis=-2).max(axis=-1)
+    # 1-norm condition number; A and its inverse are symmetric, so row sums will do
+    cond = np.abs(A).sum(axis=0).max(axis=0) * np.abs(Ainv).sum(axis=-1).max(axis=-1)
     cond[~ok] = np.inf
 
     # basis at the points and its x-gradient, (m, G, g)
