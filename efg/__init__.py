@@ -8,9 +8,9 @@ contract. Imports foamfe only (never scikit-fem).
 from .discretization import (EFGInfo, EFGStabilityError, PointInfo, efg_discretization,
                              support_statistics)
 from .mls import mls_shape
-from .support import group_rows, support_radii
+from .support import NodeSearch, group_rows, support_radii
 from .weights import cubic, quartic, weight_function
 
 __all__ = ["EFGInfo", "EFGStabilityError", "PointInfo", "efg_discretization",
-           "support_statistics", "mls_shape", "group_rows", "support_radii", "cubic",
-           "quartic", "weight_function"]
+           "support_statistics", "mls_shape", "NodeSearch", "group_rows",
+           "support_radii", "cubic", "quartic", "weight_function"]

@@ -331,3 +331,12 @@ def test_bench_runs():
     rep = setup_report(mesh, repeat=1)
     assert rep["points"] == 7 * len(mesh.cells) + 3 * sum(map(len, mesh.edges.values()))
     assert rep["row_width"] >= rep["max_neighbours"] >= rep["mean_neighbours"] >= 6
+
+
+def test_efg_never_imports_scikit_fem():
+    import subprocess
+    import sys
+    from pathlib import Path
+    code = "import sys, efg, efg.bench; sys.exit('skfem' in sys.modules)"
+    root = Path(__file__).resolve().parents[1]
+    assert subprocess.run([sys.executable, "-c", code], cwd=root).returncode == 0
