@@ -113,25 +113,37 @@ def spd_inverse(A: np.ndarray, rtol: float = 1e-15) -> tuple[np.ndarray, np.ndar
     ok : (...) True where the Cholesky factorisation succeeded.
     """
     m = A.shape[0]
-    L = np.zeros_like(A)
     ok = np.ones(A.shape[2:], dtype=bool)
     tiny = rtol * np.abs(np.einsum("ii...->i...", A)).max(axis=0)
+    # Cholesky, entry by entry: every operation is one contiguous (...)-array op
+    L = [[None] * m for _ in range(m)]
+    inv_d = [None] * m  # 1 / L_jj
     for j in range(m):
-        d = A[j, j] - (L[j, :j] ** 2).sum(axis=0)
+        d = A[j, j].copy()
+        for k in range(j):
+            d -= L[j][k] * L[j][k]
         bad = ~(d > tiny)
         if bad.any():
             ok &= ~bad
-            d = np.where(bad, 1.0, d)
-        L[j, j] = np.sqrt(d)
-        if j + 1 < m:
-            L[j + 1:, j] = (A[j + 1:, j] - (L[j + 1:, :j] * L[j, :j]).sum(axis=1)) / L[j, j]
-    X = np.zeros_like(A)
+            d[bad] = 1.0
+        np.sqrt(d, out=d)
+        L[j][j], inv_d[j] = d, 1.0 / d
+        for i in range(j + 1, m):
+            s = A[i, j].copy()
+            for k in range(j):
+                s -= L[i][k] * L[j][k]
+            s *= inv_d[j]
+            L[i][j] = s
+    # X = L^{-1} (lower triangular) by forward substitution
+    X = np.zeros(A.shape[2:] + (m, m))
     for i in range(m):
-        X[i, i] = 1.0 / L[i, i]
-        if i:
-            X[i, :i] = -(L[i, :i, None] * X[:i, :i]).sum(axis=0) * X[i, i]
-    Xt = np.moveaxis(X, (0, 1), (-2, -1))
-    return np.matmul(np.swapaxes(Xt, -1, -2), Xt), ok
+        X[..., i, i] = inv_d[i]
+        for j in range(i):
+            s = L[i][j] * X[..., j, j]
+            for k in range(j + 1, i):
+                s += L[i][k] * X[..., k, j]
+            X[..., i, j] = -s * inv_d[i]
+    return np.matmul(np.swapaxes(X, -1, -2), X), ok
 
 
 @dataclass
