@@ -30,13 +30,18 @@ def _loaded_state(mat: CrushableFoam, n: int, rng: np.random.Generator) -> tuple
     return F1, upd.state
 
 
-def throughput(n: int = 100_000, plastic: bool = False, repeats: int = 3, seed: int = 0) -> float:
+def throughput(n: int = 100_000, plastic: bool = False, repeats: int = 3, seed: int = 0,
+               clock: str = "wall") -> float:
     """Points per second of ``CrushableFoam.update(F, state, tangent=True)``.
 
     Elastic: small random strains from the natural state (every point elastic).
     Plastic: states on the yield surface after a compressive step, loaded further (every
-    point plastic). The best of ``repeats`` timings is used.
+    point plastic). The best of ``repeats`` timings is used; ``clock="cpu"`` times with
+    the process CPU clock (steadier on a shared, loaded machine).
     """
+    if clock not in ("wall", "cpu"):
+        raise ValueError(f"throughput: clock must be 'wall' or 'cpu', got {clock!r}")
+    timer = time.perf_counter if clock == "wall" else time.process_time
     rng = np.random.default_rng(seed)
     prm = FoamParameters()
     mat = CrushableFoam(prm, analytic_hardening(prm))
@@ -47,9 +52,9 @@ def throughput(n: int = 100_000, plastic: bool = False, repeats: int = 3, seed: 
         state = mat.initial_state(n)
     best = np.inf
     for _ in range(repeats):
-        t0 = time.perf_counter()
+        t0 = timer()
         upd = mat.update(F, state, tangent=True)
-        best = min(best, time.perf_counter() - t0)
+        best = min(best, timer() - t0)
     share = upd.plastic.mean()
     if upd.failed.any() or share != (1.0 if plastic else 0.0):
         raise RuntimeError(f"throughput: unexpected benchmark state (plastic share {share:.3f}, "
@@ -60,8 +65,9 @@ def throughput(n: int = 100_000, plastic: bool = False, repeats: int = 3, seed: 
 def main() -> None:  # pragma: no cover - manual benchmark
     logging.basicConfig(level=logging.INFO, format="%(message)s")
     for plastic in (False, True):
-        log.info("material update with tangent, %s: %.3g points/s",
-                 "plastic" if plastic else "elastic", throughput(plastic=plastic))
+        kind = "plastic" if plastic else "elastic"
+        log.info("material update with tangent, %s: %.3g points/s (wall), %.3g points/s (CPU)",
+                 kind, throughput(plastic=plastic), throughput(plastic=plastic, clock="cpu"))
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -30,6 +30,7 @@ from .base import MaterialState, MaterialUpdate
 from .hardening import Hardening, analytic_hardening
 from .parameters import FoamParameters
 from .returnmap import solve_local
+from .tangent import fill_tangent, plastic_coefficients
 from .tensors import exp2_sym2, log_sym2
 
 log = logging.getLogger(__name__)
@@ -249,112 +250,13 @@ class CrushableFoam:
             ok = sol.converged
             k = idx[ok]
             a_e, b_v, b_e = np.zeros(n), np.zeros(n), np.zeros(n)
-            cf = self._plastic_coefficients(p_tr[k], q_tr[k], K[k], Gm[k], sol, ok)
+            cf = plastic_coefficients(prm, p_tr[k], q_tr[k], K[k], Gm[k], sol, ok)
             a_v[k], a_e[k], a_eta[k], b_v[k], b_e[k], b_eta[k] = cf
-        self._tangent(out["A"], res[3], (M11, M12, M21, M22), F33, (W11, W12, W21, W22),
+        fill_tangent(out["A"], res[3], (M11, M12, M21, M22), F33, (W11, W12, W21, W22),
                       (d11, d12, d22, d33), dd, (s11, s12, s22, s33), P, c2,
                       np.where(unclamped, -prm.gamma, 0.0), a_v, a_e, a_eta, b_v, b_e, b_eta)
         if bad.any():
             out["A"][bad] = 0.0
-
-    def _plastic_coefficients(self, p_tr, q_tr, K, G, sol, ok):
-        """Coefficients of d tau at plastic points from linearising the local problem.
-
-        With a = 1 + 2 K b^2 dl, g = 1 + 6 G dl and the yield derivatives
-        Phi_p = 2p + p_t - p_c, Phi_q = 2q/alpha^2, Phi_e = -(p + p_t) H:
-        d dl = L_v d eps_v + L_e n:d eps + L_eta d eta, and d(-p), ds follow from
-        p = p_tr/a, s = s_tr/g.
-        """
-        prm = self.params
-        b2 = prm.beta ** 2
-        a, g, p, q, dl, pc, H = sol.a[ok], sol.g[ok], sol.p[ok], sol.q[ok], sol.dl[ok], sol.p_c[ok], sol.H[ok]
-        iK = 1.0 / K
-        Phi_p = 2.0 * p + prm.p_t - pc
-        Phi_q = 2.0 * q / prm.alpha ** 2
-        Phi_e = -(p + prm.p_t) * H
-        Phi_pp = Phi_p - Phi_e * iK
-        ia, ig = 1.0 / a, 1.0 / g
-        P2 = -2.0 * b2 * dl * p * ia
-        P3 = -2.0 * K * b2 * p * ia
-        Q2 = -6.0 * dl * q * ig
-        Q3 = -6.0 * G * q * ig
-        iden = 1.0 / (Phi_pp * P3 + Phi_q * Q3)
-        Cp = Phi_pp * ia + Phi_e * iK
-        Cq = Phi_q * ig
-        CK = Phi_pp * P2 - Phi_e * (p_tr - p) * iK * iK
-        CG = Phi_q * Q2
-        Lv = Cp * K * iden
-        Le = -Cq * _SQRT6 * G * iden
-        Leta = -(Cp * p_tr + Cq * q_tr + CK * K + CG * G) * iden
-        a_v = K * ia - P3 * Lv
-        a_e = -P3 * Le
-        a_eta = -(p_tr * ia + P2 * K) - P3 * Leta
-        b_v = -6.0 * G * Lv * ig
-        b_e = -6.0 * G * Le * ig
-        b_eta = (1.0 - 6.0 * G * Leta) * ig
-        return a_v, a_e, a_eta, b_v, b_e, b_eta
-
-    @staticmethod
-    def _tangent(A, L, Ms, F33, Ws, ds, dd, ss, P, cdev, fac, a_v, a_e, a_eta, b_v, b_e, b_eta) -> None:
-        """Fill A = dP/dF (n, 5, 5) by the chain rule (see the module docstring).
-
-        Works component-first ((rows, cols, n) arrays: contiguous per entry, no strided
-        broadcasting), then transposes once into A.
-        """
-        n = F33.shape[0]
-        M11, M12, M21, M22 = Ms
-        W11, W12, W21, W22 = Ws
-        # d eps / dF: in-plane rows (11, 12, 22) = L . d b/dF, hoop row = dF33/F33
-        Je = np.zeros((4, 5, n))
-        L0, L1, L2 = L[:, 0], L[:, 1], L[:, 2]
-        Je[:3, 0] = 2.0 * L0 * M11 + L1 * M21
-        Je[:3, 1] = 2.0 * L0 * M12 + L1 * M22
-        Je[:3, 2] = L1 * M11 + 2.0 * L2 * M21
-        Je[:3, 3] = L1 * M12 + 2.0 * L2 * M22
-        iF33 = 1.0 / F33
-        Je[3, 4] = iF33
-        dev = Je[0] + Je[2] + Je[3]                    # d eps_v / dF (5, n)
-        deta = np.empty((5, n))                        # d eta / dF = fac F^-T
-        deta[0], deta[1], deta[2], deta[3], deta[4] = W11, W12, W21, W22, iF33
-        deta *= fac
-        vol = a_v * dev + a_eta * deta
-        dvs = b_eta * deta
-        if a_e is not None:
-            d11, d12, d22, d33 = ds
-            pos = dd > 0
-            inv = np.zeros(n)
-            inv[pos] = 1.0 / np.sqrt(dd[pos])
-            nde = (d11 * inv) * Je[0] + (2.0 * d12 * inv) * Je[1] + (d22 * inv) * Je[2] + (d33 * inv) * Je[3]
-            vol += a_e * nde
-            dvs += b_v * dev + b_e * nde
-        Jt = Je
-        Jt *= cdev
-        vol -= (cdev / 3.0) * dev
-        Jt[0] += vol
-        Jt[2] += vol
-        Jt[3] += vol
-        for i in range(4):
-            Jt[i] += ss[i] * dvs
-        # dP = d tau F^-T - P dF^T F^-T
-        Ac = np.empty((5, 5, n))
-        np.multiply(Jt[0], W11, out=Ac[0])
-        Ac[0] += Jt[1] * W21
-        np.multiply(Jt[0], W12, out=Ac[1])
-        Ac[1] += Jt[1] * W22
-        np.multiply(Jt[1], W11, out=Ac[2])
-        Ac[2] += Jt[2] * W21
-        np.multiply(Jt[1], W12, out=Ac[3])
-        Ac[3] += Jt[2] * W22
-        np.multiply(Jt[3], iF33, out=Ac[4])
-        Pm = ((P[:, 0], P[:, 1]), (P[:, 2], P[:, 3]))
-        Wm = ((W11, W12), (W21, W22))
-        for i in range(2):
-            for j in range(2):
-                for l in range(2):
-                    for k in range(2):
-                        Ac[2 * i + j, 2 * l + k] -= Pm[i][k] * Wm[l][j]
-        Ac[4, 4] -= P[:, 4] * iF33
-        A[:] = Ac.transpose(2, 0, 1)
 
     # -- substepping where the local solve fails -----------------------------------------------
     def _substepped(self, F, state: MaterialState, m: int):
