@@ -317,8 +317,8 @@ def field_difference(ref: np.ndarray, other: np.ndarray, w: np.ndarray) -> dict:
 
 
 def common_time(a: MethodRun, b: MethodRun) -> float | None:
-    """The latest snapshot time both runs wrote (None if there is none)."""
-    ta = [t for t, _ in a.snapshots]
+    """The latest snapshot time t > 0 both runs wrote (None if there is none)."""
+    ta = [t for t, _ in a.snapshots if t > 0.0]
     tb = np.array([t for t, _ in b.snapshots])
     common = [t for t in ta if len(tb) and np.min(np.abs(tb - t)) <= T_TOL]
     return max(common) if common else None

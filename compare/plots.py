@@ -80,7 +80,7 @@ def plot_curve(out: Path, runs: dict[str, MethodRun], case=None) -> Path | None:
     d_min = min(0.0, min(float(r.curve["displacement"].min()) for r in have.values()))
     analytic = None
     if case is not None and uniaxial_setup(case) is not None:
-        d_a = np.linspace(d_min, d_max, 200)
+        d_a = np.linspace(d_min, d_max, 80)
         try:
             analytic = (d_a, analytic_force(case, d_a))
         except Exception as e:
@@ -92,7 +92,7 @@ def plot_curve(out: Path, runs: dict[str, MethodRun], case=None) -> Path | None:
         diff = curve_difference(cf["displacement"], cf["force"], ce["displacement"], ce["force"])
         diff_label = "EFG − FEM"
     elif analytic is not None:
-        (m, r), = have.items()
+        m, r = next(iter(have.items()))
         d = r.curve["displacement"]
         diff = curve_difference(d, analytic_force(case, d), d, r.curve["force"])
         diff_label = f"{m.upper()} − semi-analytic"
@@ -104,6 +104,9 @@ def plot_curve(out: Path, runs: dict[str, MethodRun], case=None) -> Path | None:
         c = r.curve
         style = dict(STYLE[m], label=method_label(r))
         ax.plot(c["displacement"], c["force"], marker="o", markersize=2.5, **style)
+    for m, r in runs.items():
+        if m not in have:
+            ax.plot([], [], **dict(STYLE[m], label=f"{method_label(r)} (no converged step)"))
     if analytic is not None:
         ax.plot(*analytic, **STYLE["analytic"])
     ax.set_ylabel("force on the obstacle (N, total over 2π)")
@@ -114,11 +117,10 @@ def plot_curve(out: Path, runs: dict[str, MethodRun], case=None) -> Path | None:
         axd.plot(diff["displacement"], 100.0 * diff["difference"], color="0.2")
         axd.axhline(0.0, color="0.6", linewidth=0.8)
         axd.set_ylabel("difference (% of peak)", fontsize=8.5)
-        axd.set_title(f"{diff_label}: max {100 * diff['max']:.3g} %, "
-                      f"RMS {100 * diff['rms']:.3g} % of the reference peak force",
-                      fontsize=8.5)
+        axd.set_title(f"{diff_label}: max {100 * diff['max']:.2g} %, "
+                      f"RMS {100 * diff['rms']:.2g} % of the peak force", fontsize=8.5)
     else:
-        axd.text(0.5, 0.5, "one method only: no difference", ha="center", va="center",
+        axd.text(0.5, 0.5, "no difference to show (one curve only)", ha="center", va="center",
                  transform=axd.transAxes, color="0.4")
         axd.set_yticks([])
     axd.set_xlabel("displacement of the obstacle along its motion (mm)")
@@ -205,11 +207,17 @@ def select_stages(runs: dict[str, MethodRun], n: int = 3) -> list[float]:
     return picked
 
 
-def _nearest_snapshot(run: MethodRun, t: float) -> Snapshot | None:
-    if not run.snapshots:
-        return None
-    i = int(np.argmin([abs(s - t) for s, _ in run.snapshots]))
-    return run.snapshot(i)
+def stage_snapshots(run: MethodRun, times: list[float]) -> list[Snapshot | None]:
+    """The snapshot of ``run`` nearest to each stage time; None where it would repeat
+    one already shown for an earlier stage at another time (a run that stopped)."""
+    out: list[Snapshot | None] = []
+    used: set[int] = set()
+    for t in times:
+        i = int(np.argmin([abs(s - t) for s, _ in run.snapshots]))
+        exact = abs(run.snapshots[i][0] - t) <= 1e-9
+        out.append(run.snapshot(i) if exact or i not in used else None)
+        used.add(i)
+    return out
 
 
 def _limits(snaps: list[Snapshot], case, times: list[float]) -> tuple[float, ...]:
@@ -246,12 +254,13 @@ def plot_deformed(out: Path, runs: dict[str, MethodRun], case=None,
     if not times:
         log.warning("%s: no field snapshots; no deformed-shape figures", out)
         return []
-    grid = {m: [_nearest_snapshot(r, t) for t in times] for m, r in with_snaps.items()}
-    all_snaps = [s for row in grid.values() for s in row]
+    grid = {m: stage_snapshots(r, times) for m, r in with_snaps.items()}
+    all_snaps = [s for row in grid.values() for s in row if s is not None]
     box = _limits(all_snaps, case, times)
     width, height = box[1] - box[0], box[3] - box[2]
     panel_w = float(np.clip(2.6 * width / height, 1.7, 4.2))
-    panel_h = panel_w * height / width + 0.55
+    panel_w = max(panel_w, 4.0 / len(times))  # room for the title with few columns
+    panel_h = min(panel_w, 2.6 * width / height) * height / width + 0.55
     written = []
     for name in fields:
         if not all(name in s.data for s in all_snaps):
@@ -263,12 +272,25 @@ def plot_deformed(out: Path, runs: dict[str, MethodRun], case=None,
         axes = np.asarray(axes).reshape(nrows, ncols)
         for j in range(ncols):
             col = [grid[m][j] for m in grid]
-            lo, hi = color_range([s.data[name] for s in col])
+            lo, hi = color_range([s.data[name] for s in col if s is not None])
             for i, (m, snap) in enumerate(zip(grid, col)):
                 ax = axes[i, j]
+                if snap is None:  # the run stopped before this stage
+                    last = runs[m].snapshots[-1][0]
+                    ax.text(0.5, 0.5, f"no snapshot\nnear t = {times[j]:.3g}\n(last: "
+                            f"t = {last:.3g})", ha="center", va="center",
+                            transform=ax.transAxes, fontsize=7.5, color="0.35")
+                    ax.set_xlim(box[0], box[1])
+                    ax.set_ylim(box[2], box[3])
+                    ax.set_aspect("equal")
+                    ax.grid(False)
+                    ax.set_title(method_label(runs[m]), fontsize=8.5)
+                    if i == nrows - 1:
+                        ax.set_xlabel("r (mm)")
+                    continue
                 x = snap.x
                 tri = mtri.Triangulation(x[:, 0], x[:, 1], split_tri6(snap.cells))
-                im = ax.tripcolor(tri, snap.data[name], shading="gouraud", cmap="viridis",
+                ax.tripcolor(tri, snap.data[name], shading="gouraud", cmap="viridis",
                                   vmin=lo, vmax=hi, rasterized=True)
                 if len(snap.cells) <= 1500:
                     ax.triplot(tri, color="white", linewidth=0.15, alpha=0.5)
@@ -285,10 +307,15 @@ def plot_deformed(out: Path, runs: dict[str, MethodRun], case=None,
                     ax.set_xlabel("r (mm)")
                 if j == 0:
                     ax.set_ylabel("z (mm)")
-            cb = fig.colorbar(im, ax=list(axes[:, j]), orientation="horizontal",
+            from matplotlib.cm import ScalarMappable
+            from matplotlib.colors import Normalize
+
+            sm = ScalarMappable(Normalize(lo, hi), cmap="viridis")
+            cb = fig.colorbar(sm, ax=list(axes[:, j]), orientation="horizontal",
                               fraction=0.06, pad=0.02, aspect=25)
             cb.set_label(f"{name} ({unit})" if unit != "–" else f"{name} (–)", fontsize=8)
-            cb.ax.xaxis.set_major_locator(MaxNLocator(nbins=4))
+            cb.set_ticks(MaxNLocator(nbins=3).tick_values(lo, hi))
+            cb.ax.set_xlim(lo, hi)
             cb.ax.tick_params(labelsize=7)
         fig.suptitle(f"{label} on the deformed shape\n(one colour scale per column)",
                      fontsize=9.5)
@@ -455,11 +482,12 @@ def plot_contact_pressure(out: Path, runs: dict[str, MethodRun], case) -> Path |
 
 # ---------------------------------------------------------------- everything
 
-def plot_run(out: Path) -> list[Path]:
+def plot_run(out: Path, fields: tuple[str, ...] = FIELDS) -> list[Path]:
     """All figures of the run directory ``out``, then metrics.json and the report.
 
     Each figure is independent: one that fails is logged (warning) and skipped, so a
-    finished run is never lost to a plotting problem. Returns the paths written.
+    finished run is never lost to a plotting problem. ``fields`` selects the
+    deformed-shape figures (default: all four). Returns the paths written.
     """
     out = Path(out)
     runs = load_runs(out)
@@ -468,7 +496,7 @@ def plot_run(out: Path) -> list[Path]:
         log.warning("%s: no method results found; nothing to plot", out)
     written: list[Path] = []
     jobs = [("load curve", lambda: plot_curve(out, runs, case)),
-            ("deformed shapes", lambda: plot_deformed(out, runs, case)),
+            ("deformed shapes", lambda: plot_deformed(out, runs, case, fields)),
             ("revolved view", lambda: plot_revolved(out, runs)),
             ("contact pressure", lambda: plot_contact_pressure(out, runs, case))]
     for what, job in jobs:

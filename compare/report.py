@@ -92,10 +92,12 @@ def report_blocks(out: Path, metrics: dict, case_data: dict | None) -> list[tupl
     stopped = metrics.get("stopped_early", [])
     for m in stopped:
         mm = methods[m]
+        reached = ("no step converged" if mm.get("t_final") is None
+                   else f"last converged t = {fmt(mm.get('t_final'))}")
         b.append(("p", f"**{m.upper()} stopped early**: status {mm['status']}"
-                       f" ({mm.get('reason') or 'no reason given'}), last converged "
-                       f"t = {fmt(mm.get('t_final'))}. Its results and every comparison "
-                       "below cover only the range it reached."))
+                       f" ({mm.get('reason') or 'no reason given'}), {reached}. Its "
+                       "results and every comparison below cover only the range it "
+                       "reached."))
     if len(methods) == 1:
         b.append(("p", f"Only {next(iter(methods)).upper()} is present: no FEM–EFG "
                        "differences."))
@@ -142,7 +144,7 @@ def report_blocks(out: Path, metrics: dict, case_data: dict | None) -> list[tupl
             b.append(("table", ["field", "max |EFG − FEM|", "relative L2", "max |FEM|"],
                       frows))
         else:
-            b.append(("p", "No common field snapshot: fields not compared."))
+            b.append(("p", "No common field snapshot after t = 0: fields not compared."))
 
     an = metrics.get("analytic")
     if an:
