@@ -284,7 +284,6 @@ def plot_deformed(out: Path, runs: dict[str, MethodRun], case=None,
                     ax.set_ylim(box[2], box[3])
                     ax.set_aspect("equal")
                     ax.grid(False)
-                    ax.set_title(method_label(runs[m]), fontsize=8.5)
                     if i == nrows - 1:
                         ax.set_xlabel("r (mm)")
                     continue
@@ -302,11 +301,11 @@ def plot_deformed(out: Path, runs: dict[str, MethodRun], case=None,
                 ax.set_ylim(box[2], box[3])
                 ax.set_aspect("equal")
                 ax.grid(False)
-                ax.set_title(f"{method_label(runs[m])}, t = {snap.t:.3g}", fontsize=8.5)
+                ax.set_title(f"t = {snap.t:.3g}", fontsize=8.5)
                 if i == nrows - 1:
                     ax.set_xlabel("r (mm)")
                 if j == 0:
-                    ax.set_ylabel("z (mm)")
+                    ax.set_ylabel(f"{method_label(runs[m])}\nz (mm)", fontsize=8.5)
             from matplotlib.cm import ScalarMappable
             from matplotlib.colors import Normalize
 
@@ -392,12 +391,19 @@ def plot_revolved(out: Path, runs: dict[str, MethodRun], name: str = "q") -> Pat
 # ---------------------------------------------------------------- contact boundary
 
 def contact_profile(snap: Snapshot, case, edges: dict[str, np.ndarray]) -> dict | None:
-    """The boundary edge in contact with the case's first obstacle at ``snap.t``.
+    """The boundary nodes in contact with the case's first obstacle at ``snap.t``.
 
-    Among the edges other than the axis, picks the one with the most nodes whose
-    gap to the obstacle is <= 2 tol_gap (negative = penetration of the penalty);
-    returns its nodes in edge order with their current coordinates, gap, and the
-    nodal values ``t_N`` if the snapshot has that array, else the pressure ``p``.
+    Contact nodes are the nodes of every edge except the axis whose gap to the
+    obstacle is <= 2 tol_gap (negative = the penalty's penetration). They are ordered
+    by the current radius r (or the current height z where the contact spans more in z
+    than in r, e.g. a lateral wall). Values are the nodal ``t_N`` if the snapshot has
+    that array, else the pressure ``p``.
+
+    Returns
+    -------
+    dict: nodes, x (current positions), gap, coord ("r" or "z"), s (the coordinate),
+    edges (names of the edges touched), key ("t_N" or "p"), value; None if no node
+    is in contact.
     """
     from foamfe.contact.term import make_obstacle
 
@@ -405,28 +411,31 @@ def contact_profile(snap: Snapshot, case, edges: dict[str, np.ndarray]) -> dict 
         return None
     ob = make_obstacle(case.obstacle[0])
     tol = 2.0 * case.contact.tol_gap
-    best = None
-    for name, e in edges.items():
-        if name == "axis":
-            continue
-        nodes = np.concatenate([[e[0, 0]], np.column_stack([e[:, 2], e[:, 1]]).ravel()])
-        g = ob.project(snap.x[nodes], snap.t).g
-        count = int(np.sum(g <= tol))
-        if count and (best is None or count > best[2]):
-            best = (name, nodes, count, g)
-    if best is None:
+    names = [n for n in edges if n != "axis"]
+    if not names:
         return None
-    name, nodes, _, g = best
+    on_edge = {n: np.unique(edges[n]) for n in names}
+    nodes = np.unique(np.concatenate(list(on_edge.values())))
+    g = ob.project(snap.x[nodes], snap.t).g
+    hit = g <= tol
+    if not np.any(hit):
+        return None
+    nodes, g = nodes[hit], g[hit]
+    x = snap.x[nodes]
+    coord = 1 if np.ptp(x[:, 1]) > np.ptp(x[:, 0]) else 0
+    order = np.argsort(x[:, coord], kind="stable")
+    nodes, g, x = nodes[order], g[order], x[order]
+    touched = [n for n in names if np.isin(on_edge[n], nodes).any()]
     key = "t_N" if "t_N" in snap.data else "p"
-    return dict(edge=name, nodes=nodes, x=snap.x[nodes], gap=g, in_contact=g <= tol,
+    return dict(nodes=nodes, x=x, gap=g, coord="rz"[coord], s=x[:, coord], edges=touched,
                 key=key, value=snap.data[key][nodes])
 
 
 def plot_contact_pressure(out: Path, runs: dict[str, MethodRun], case) -> Path | None:
-    """``figures/contact_pressure.png``: along the contact edge at the final state.
+    """``figures/contact_pressure.png``: along the contact boundary at the final state.
 
     If the snapshots carry a nodal normal traction ``t_N`` it is plotted; otherwise the
-    nodal pressure p = -tr(tau)/3 at the boundary nodes, a proxy (the contact traction
+    nodal pressure p = -tr(tau)/3 at the contact nodes, a proxy (the contact traction
     itself is not in the results) — the axis label says which.
     """
     from compare.plotting import STYLE, new_figure, save
@@ -451,31 +460,26 @@ def plot_contact_pressure(out: Path, runs: dict[str, MethodRun], case) -> Path |
         log.warning("contact figure: no boundary node in contact at the final state")
         return None
     fig, ax = new_figure(width=5.6, height=3.6)
-    key = next(iter(profiles.values()))[1]["key"]
+    first = next(iter(profiles.values()))[1]
     for m, (s, prof) in profiles.items():
-        horizontal = prof["edge"] in ("top", "bottom")
-        coord = prof["x"][:, 0] if horizontal else prof["x"][:, 1]
-        order = np.argsort(coord)
-        c, v, inc = coord[order], prof["value"][order], prof["in_contact"][order]
-        ax.plot(c, v, **dict(STYLE[m], label=f"{method_label(runs[m])}, t = {s.t:.3g}"))
-        ax.plot(c[inc], v[inc], linestyle="none", marker="o", markersize=3,
-                color=STYLE[m]["color"])
+        ax.plot(prof["s"], prof["value"], marker="o", markersize=3,
+                **dict(STYLE[m], label=f"{method_label(runs[m])}, t = {s.t:.3g}"))
     lo, hi = color_range([prof["value"] for _, prof in profiles.values()])
     pad = 0.05 * (hi - lo)
     ax.set_ylim(lo - pad, hi + pad)
     ax.ticklabel_format(axis="y", useOffset=False)
-    edge = next(iter(profiles.values()))[1]["edge"]
-    ax.set_xlabel(("current radius r" if edge in ("top", "bottom") else "current height z")
-                  + f" along the '{edge}' edge (mm)")
-    if key == "t_N":
+    where = ", ".join(sorted({e for _, p in profiles.values() for e in p["edges"]}))
+    ax.set_xlabel(("current radius r" if first["coord"] == "r" else "current height z")
+                  + f" of the contact nodes (mm); edges: {where}")
+    name = case.obstacle[0].name
+    if first["key"] == "t_N":
         ax.set_ylabel("normal contact traction $t_N$ (MPa)")
-        ax.set_title(f"contact traction against '{case.obstacle[0].name}' (final state)")
+        ax.set_title(f"contact traction against '{name}' (final state)")
     else:
-        ax.set_ylabel("pressure p at the boundary nodes (MPa)")
-        ax.set_title(f"pressure p along the edge touching '{case.obstacle[0].name}'\n"
-                     "(proxy: the contact traction is not in the results)", fontsize=9)
-    ax.plot([], [], linestyle="none", marker="o", markersize=3, color="0.3",
-            label=f"nodes in contact (gap ≤ {2 * case.contact.tol_gap:g} mm)")
+        ax.set_ylabel("pressure p at the contact nodes (MPa)")
+        ax.set_title(f"pressure p at the nodes touching '{name}' (gap ≤ "
+                     f"{2 * case.contact.tol_gap:g} mm)\nproxy: the contact traction is not "
+                     "in the results", fontsize=9)
     ax.legend(loc="best")
     return save(fig, Path(out) / "figures" / "contact_pressure.png")
 

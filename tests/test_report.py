@@ -282,10 +282,11 @@ def test_contact_profile_on_the_top(both_dir, case):
     snap = runs["fem"].snapshot(-1)
     mesh = build_mesh(case)
     prof = contact_profile(snap, case, mesh.edges)
-    assert prof["edge"] == "top" and prof["key"] == "p"
-    assert np.all(prof["in_contact"])
+    assert set(prof["edges"]) == {"top", "outer"} and prof["key"] == "p"  # outer: corner node
+    np.testing.assert_array_equal(prof["nodes"], mesh.edge_nodes("top")[
+        np.argsort(mesh.nodes[mesh.edge_nodes("top"), 0])])
     np.testing.assert_allclose(prof["gap"], 0.0, atol=1e-12)  # top at the plate
-    assert len(prof["nodes"]) == 2 * 3 + 1
+    assert prof["coord"] == "r" and np.all(np.diff(prof["s"]) > 0)
     np.testing.assert_allclose(prof["value"], 0.03 + 0.04, rtol=1e-12)
 
 
