@@ -97,13 +97,17 @@ def plot_curve(out: Path, runs: dict[str, MethodRun], case=None) -> Path | None:
         diff = curve_difference(d, analytic_force(case, d), d, r.curve["force"])
         diff_label = f"{m.upper()} − semi-analytic"
 
-    fig, axes = new_figure(nrows=2, width=5.6, height=2.4, sharex=True,
-                           gridspec_kw=dict(height_ratios=[2.2, 1.0]))
-    ax, axd = axes
+    if diff is not None:
+        fig, (ax, axd) = new_figure(nrows=2, width=5.6, height=2.4, sharex=True,
+                                    gridspec_kw=dict(height_ratios=[2.2, 1.0]))
+    else:  # nothing to compare: one panel
+        fig, ax = new_figure(width=5.6, height=4.0)
+        axd = None
     for m, r in have.items():
         c = r.curve
         style = dict(STYLE[m], label=method_label(r))
-        ax.plot(c["displacement"], c["force"], marker="o", markersize=2.5, **style)
+        marks = dict(marker="o", markersize=2.5) if len(c["force"]) <= 60 else {}
+        ax.plot(c["displacement"], c["force"], **marks, **style)
     for m, r in runs.items():
         if m not in have:
             ax.plot([], [], **dict(STYLE[m], label=f"{method_label(r)} (no converged step)"))
@@ -119,11 +123,11 @@ def plot_curve(out: Path, runs: dict[str, MethodRun], case=None) -> Path | None:
         axd.set_ylabel("difference (% of peak)", fontsize=8.5)
         axd.set_title(f"{diff_label}: max {100 * diff['max']:.2g} %, "
                       f"RMS {100 * diff['rms']:.2g} % of the peak force", fontsize=8.5)
-    else:
-        axd.text(0.5, 0.5, "no difference to show (one curve only)", ha="center", va="center",
-                 transform=axd.transAxes, color="0.4")
-        axd.set_yticks([])
-    axd.set_xlabel("displacement of the obstacle along its motion (mm)")
+    f_min = min(float(r.curve["force"].min()) for r in have.values())
+    ax.set_ylim(bottom=min(0.0, f_min))
+    ax.set_xlim(left=d_min)
+    (axd if axd is not None else ax).set_xlabel(
+        "displacement of the obstacle along its motion (mm)")
     if case is not None and case.material.model == "crushable_foam" \
             and case.material.hardening.kind == "analytic":
         from compare.plotting import ILLUSTRATIVE
