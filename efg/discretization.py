@@ -91,6 +91,60 @@ def _shape_rows(points: np.ndarray, group: int, nodes: np.ndarray, radii: np.nda
             "valid": valid}
 
 
+def _node_values(nodes: np.ndarray, radii: np.ndarray, degree: int, weight,
+                 search: NodeSearch, group: int = 4):
+    """Sparse :math:`\\Phi_J(x_I)`: the MLS evaluated at the node positions.
+
+    Nodes are evaluated ``group`` at a time (consecutive nodes along Z within strips
+    about one cell wide across R) so that the neighbour search and the per-row work
+    are shared, as for the cells; each batch uses its own row width.
+
+    Returns
+    -------
+    node_values : (nn, nn) CSR matrix; count, cond : (nn,) per node; width : the
+    largest row width used.
+    """
+    nn = len(nodes)
+    # strips about one cell wide, each padded to a multiple of ``group`` by repeating its
+    # last node, so that a group never spans two strips and stays as compact as a cell
+    strip = np.floor(nodes[:, 0] / (np.median(radii[radii > 0]) / 1.5)).astype(np.intp)
+    order = np.lexsort((nodes[:, 1], strip))
+    _, start, cnt = np.unique(strip[order], return_index=True, return_counts=True)
+    padded = -(-cnt // group) * group
+    dest = np.repeat(np.cumsum(padded) - padded - start, cnt) + np.arange(nn)
+    slot = np.full(padded.sum(), -1, dtype=np.intp)
+    slot[dest] = np.arange(nn)
+    real = slot >= 0
+    slot = slot[np.maximum.accumulate(np.where(real, np.arange(len(slot)), 0))]
+    idx = order[slot]  # node evaluated at each slot
+    G = len(idx) // group
+    pts = nodes[idx].reshape(G, group, 2)
+    rows, valid = group_rows(pts.reshape(-1, 2), group, nodes, radii, search)
+    n_per = valid.sum(axis=1)
+    count, cond = np.empty(G * group, dtype=np.intp), np.empty(G * group)
+    data, cols, owner = [], [], []
+    step = max(1, CHUNK_ENTRIES // (group * rows.shape[1]))
+    for a in range(0, G, step):
+        b = min(a + step, G)
+        k = int(n_per[a:b].max())
+        r = rows[a:b, :k]
+        sv = mls_shape(pts[a:b], nodes[r], radii[r], valid[a:b, :k], degree, weight)
+        count[a * group:b * group], cond[a * group:b * group] = (sv.count.ravel(),
+                                                                 sv.cond.ravel())
+        nz = sv.N != 0
+        nz &= real[a * group:b * group].reshape(b - a, group, 1)
+        g_, p_, c_ = np.nonzero(nz)
+        data.append(sv.N[nz])
+        cols.append(r[g_, c_])
+        owner.append(idx[(a + g_) * group + p_])
+    node_values = sp.csr_matrix((np.concatenate(data), (np.concatenate(owner),
+                                                        np.concatenate(cols))),
+                                shape=(nn, nn))
+    out_count, out_cond = np.empty(nn, dtype=np.intp), np.empty(nn)
+    out_count[idx[real]], out_cond[idx[real]] = count[real], cond[real]
+    return node_values, out_count, out_cond, int(n_per.max())
+
+
 def _required_factor(x: np.ndarray, nodes: np.ndarray, rho: np.ndarray, factor: float,
                      degree: int, weight, max_condition: float) -> float | None:
     """Smallest support factor (steps of 0.05 above ``factor``, up to 4) that makes
@@ -217,16 +271,9 @@ def efg_discretization(mesh: Mesh6, basis: str = "quadratic", support_factor: fl
                                       group=3, normal=normal)
             binfo[name] = PointInfo(part["count"], part["cond"], k)
 
-    out = _shape_rows(nodes, 1, nodes, radii, degree, wfun, search)
-    check("nodal", nodes, out)
-    nn = len(nodes)
-    keep = out["valid"]  # rows ascending: CSR in canonical order without sorting
-    node_values = sp.csr_matrix(
-        (out["N"][keep], out["rows"][keep], np.concatenate([[0], np.cumsum(keep.sum(1))])),
-        shape=(nn, nn))
-    node_values.eliminate_zeros()
-    count, cond, rows = out["count"], out["cond"], out["rows"]
-    ninfo = PointInfo(count, cond, rows.shape[1])
+    node_values, count, cond, width = _node_values(nodes, radii, degree, wfun, search)
+    check("nodal", nodes, {"count": count, "cond": cond})
+    ninfo = PointInfo(count, cond, width)
 
     log.info("EFG %s basis, s = %g: %d volume points, %.1f neighbours per point "
              "(row width %d), max cond(A) %.3g", basis, support_factor, len(X),
