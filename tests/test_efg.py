@@ -340,3 +340,16 @@ def test_efg_never_imports_scikit_fem():
     code = "import sys, efg, efg.bench; sys.exit('skfem' in sys.modules)"
     root = Path(__file__).resolve().parents[1]
     assert subprocess.run([sys.executable, "-c", code], cwd=root).returncode == 0
+
+
+def test_node_values_do_not_depend_on_the_evaluation_grouping():
+    from efg.discretization import _node_values
+    from efg.support import NodeSearch
+    mesh = MESHES["frustum"]()
+    r = support_radii(mesh.nodes, mesh.cells, 1.5)
+    search = NodeSearch(mesh.nodes, r)
+    one = _node_values(mesh.nodes, r, 2, quartic, search, group=1)
+    four = _node_values(mesh.nodes, r, 2, quartic, search, group=4)
+    assert abs(one[0] - four[0]).max() <= 1e-13
+    assert one[0].nnz == four[0].nnz
+    np.testing.assert_array_equal(one[1], four[1])
