@@ -371,8 +371,8 @@ def plot_revolved(out: Path, runs: dict[str, MethodRun], name: str = "q") -> Pat
             pl.add_mesh(body, scalars=name, clim=(lo, hi), cmap="viridis",
                         show_scalar_bar=(j == n - 1),
                         scalar_bar_args=dict(title=f"{name} ({unit})", n_labels=4,
-                                             fmt="%.3g", vertical=True, position_x=0.84,
-                                             position_y=0.2, height=0.6, width=0.08,
+                                             fmt="%.3g", vertical=True, position_x=0.88,
+                                             position_y=0.2, height=0.6, width=0.06,
                                              title_font_size=14, label_font_size=12))
             pl.add_text(f"{method_label(runs[m])}, t = {s.t:.3g}", font_size=10,
                         color="black")
@@ -394,11 +394,21 @@ def plot_revolved(out: Path, runs: dict[str, MethodRun], name: str = "q") -> Pat
 
 # ---------------------------------------------------------------- contact boundary
 
+def contact_tolerance(case, snap: Snapshot) -> float:
+    """Gap (mm) below which a boundary node counts as in contact:
+    max(2 tol_gap, 0.02 h) with h the median TRI6 vertex-edge length."""
+    v = snap.X[snap.cells[:, :3]]
+    h = float(np.median(np.hypot(*(v - np.roll(v, -1, axis=1)).transpose(2, 0, 1))))
+    return max(2.0 * case.contact.tol_gap, 0.02 * h)
+
+
 def contact_profile(snap: Snapshot, case, edges: dict[str, np.ndarray]) -> dict | None:
     """The boundary nodes in contact with the case's first obstacle at ``snap.t``.
 
     Contact nodes are the nodes of every edge except the axis whose gap to the
-    obstacle is <= 2 tol_gap (negative = the penalty's penetration). They are ordered
+    obstacle is <= :func:`contact_tolerance` (negative = the penalty's penetration;
+    the tolerance allows for EFG, where contact holds at the boundary points and a
+    node between them may float a little). They are ordered
     by the current radius r (or the current height z where the contact spans more in z
     than in r, e.g. a lateral wall). Values are the nodal ``t_N`` if the snapshot has
     that array, else the pressure ``p``.
@@ -414,7 +424,7 @@ def contact_profile(snap: Snapshot, case, edges: dict[str, np.ndarray]) -> dict 
     if not case.obstacle:
         return None
     ob = make_obstacle(case.obstacle[0])
-    tol = 2.0 * case.contact.tol_gap
+    tol = contact_tolerance(case, snap)
     names = [n for n in edges if n != "axis"]
     if not names:
         return None
@@ -481,9 +491,9 @@ def plot_contact_pressure(out: Path, runs: dict[str, MethodRun], case) -> Path |
         ax.set_title(f"contact traction against '{name}' (final state)")
     else:
         ax.set_ylabel("pressure p at the contact nodes (MPa)")
-        ax.set_title(f"pressure p at the nodes touching '{name}' (gap ≤ "
-                     f"{2 * case.contact.tol_gap:g} mm)\nproxy: the contact traction is not "
-                     "in the results", fontsize=9)
+        tol = contact_tolerance(case, next(iter(profiles.values()))[0])
+        ax.set_title(f"pressure p at the nodes touching '{name}' (gap ≤ {tol:.2g} mm)\n"
+                     "proxy: the contact traction is not in the results", fontsize=9)
     ax.legend(loc="best")
     return save(fig, Path(out) / "figures" / "contact_pressure.png")
 
