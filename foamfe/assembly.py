@@ -81,19 +81,32 @@ class PointOperator:
         """(n, c) point quantities y = D u_loc + y0."""
         return np.einsum("pcd,pd->pc", self.D, self.local(u)) + self.offset
 
-    def local_vector(self, s: np.ndarray) -> np.ndarray:
+    def active_groups(self, values: np.ndarray) -> np.ndarray | None:
+        """Ids of the groups with a non-zero value, or None when all are (the
+        common case for volume points; contact touches few boundary groups)."""
+        nz = np.any(values.reshape(len(self.dofs), -1) != 0, axis=1)
+        return None if nz.all() else np.flatnonzero(nz)
+
+    def _points(self, groups: np.ndarray | None):
+        if groups is None:
+            return slice(None)
+        return (groups[:, None] * self.group + np.arange(self.group)).ravel()
+
+    def local_vector(self, s: np.ndarray, groups: np.ndarray | None = None) -> np.ndarray:
         """(ngroups, 2k) group sums of w D^T s for point values s (n, c)."""
-        ws = s * self.points.weight[:, None]
-        v = np.einsum("pcd,pc->pd", self.D, ws)
+        p = self._points(groups)
+        ws = s[p] * self.points.weight[p, None]
+        v = np.einsum("pcd,pc->pd", self.D[p], ws)
         return v.reshape(-1, self.group, v.shape[1]).sum(axis=1)
 
-    def local_matrix(self, C: np.ndarray) -> np.ndarray:
+    def local_matrix(self, C: np.ndarray, groups: np.ndarray | None = None) -> np.ndarray:
         """(ngroups, 2k, 2k) group sums of w D^T C D for point matrices C (n, c, c)."""
-        n, c, m = self.D.shape
-        WCD = np.matmul(C * self.points.weight[:, None, None], self.D)  # (n, c, 2k)
-        g = self.group
-        Dg = self.D.reshape(-1, g * c, m)           # stack the group's points
-        return np.matmul(Dg.transpose(0, 2, 1), WCD.reshape(-1, g * c, m))
+        p = self._points(groups)
+        D = self.D[p]
+        n, c, m = D.shape
+        WCD = np.matmul(C[p] * self.points.weight[p, None, None], D)  # (n, c, 2k)
+        Dg = D.reshape(-1, self.group * c, m)           # stack the group's points
+        return np.matmul(Dg.transpose(0, 2, 1), WCD.reshape(-1, self.group * c, m))
 
 
 class Assembly:
@@ -125,7 +138,10 @@ class Assembly:
         out = np.zeros(self.ndofs)
         for name, s in contributions.items():
             op = self.operators[name]
-            out += np.bincount(op.dofs.ravel(), op.local_vector(s).ravel(), self.ndofs)
+            groups = op.active_groups(s)
+            dofs = op.dofs if groups is None else op.dofs[groups]
+            if dofs.size:
+                out += np.bincount(dofs.ravel(), op.local_vector(s, groups).ravel(), self.ndofs)
         return out
 
     def matrix(self, contributions: dict[str, np.ndarray]) -> sp.csr_matrix:
@@ -133,7 +149,11 @@ class Assembly:
         data = np.zeros(self.nnz)
         for name, C in contributions.items():
             op = self.operators[name]
-            data += np.bincount(self._maps[name], op.local_matrix(C).ravel(), self.nnz)
+            groups = op.active_groups(C)
+            where = self._maps[name] if groups is None else \
+                self._maps[name].reshape(len(op.dofs), -1)[groups]
+            if where.size:
+                data += np.bincount(where.ravel(), op.local_matrix(C, groups).ravel(), self.nnz)
         return sp.csr_matrix((data, self.indices, self.indptr), shape=(self.ndofs,) * 2)
 
 

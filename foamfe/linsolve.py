@@ -35,14 +35,12 @@ class LinearSolver:
                              "(pip install pypardiso, or use 'auto' or 'superlu')")
         self.kind = "pardiso" if kind == "pardiso" or (kind == "auto" and pardiso_available()) else "superlu"
         self._pardiso = None
+        self._pattern: tuple[np.ndarray, np.ndarray] | None = None
 
     def solve(self, K: sp.csr_matrix, b: np.ndarray) -> np.ndarray:
         """x with K x = b; raises ``np.linalg.LinAlgError`` if K is singular."""
         if self.kind == "pardiso":
-            import pypardiso
-            if self._pardiso is None:
-                self._pardiso = pypardiso.PyPardisoSolver(mtype=11)  # real non-symmetric
-            x = self._pardiso.solve(K.tocsr(), b)
+            x = self._solve_pardiso(K.tocsr(), b)
         else:
             try:
                 x = spla.splu(K.tocsc(), permc_spec="MMD_AT_PLUS_A").solve(b)
@@ -51,3 +49,27 @@ class LinearSolver:
         if not np.all(np.isfinite(x)):
             raise np.linalg.LinAlgError("the tangent is singular (non-finite solution)")
         return x
+
+    def _solve_pardiso(self, K: sp.csr_matrix, b: np.ndarray) -> np.ndarray:
+        """Pardiso with the symbolic analysis (ordering, fill-in) done once per sparsity
+        pattern: Newton's tangents share one pattern, so later solves only refactorize
+        numerically (phase 23)."""
+        import pypardiso
+        from pypardiso.pardiso_wrapper import PyPardisoError
+
+        if self._pardiso is None:
+            self._pardiso = pypardiso.PyPardisoSolver(mtype=11)  # real non-symmetric
+        ps = self._pardiso
+        ps._check_A(K)
+        b = ps._check_b(K, b)
+        try:
+            if self._pattern is None or not (np.array_equal(self._pattern[0], K.indptr)
+                                             and np.array_equal(self._pattern[1], K.indices)):
+                ps.set_phase(11)
+                ps._call_pardiso(K, b)
+                self._pattern = (K.indptr.copy(), K.indices.copy())
+            ps.set_phase(23)
+            return ps._call_pardiso(K, b)
+        except PyPardisoError as err:
+            self._pattern = None
+            raise np.linalg.LinAlgError(f"pardiso: {err}") from err

@@ -9,9 +9,11 @@ from .points import concatenate
 from .solver import Problem, SolverSettings
 from .terms import ConstraintTerm, PressureTerm, edge_lengths
 
-#: 'auto' EBC penalty: EPS_U_FACTOR * E(rho0) / h (augmented Lagrangian: a moderate
-#: value keeps the tangent well conditioned; Uzawa updates remove the error).
-EPS_U_FACTOR = 1e2
+#: 'auto' EBC penalty: EPS_U_FACTOR * E(rho0) / h. Neighbouring constraint points of
+#: MLS shape functions are strongly coupled, and with 1e2 Uzawa contracted by only
+#: ~0.9 per update (uniaxial case, 5 mm cells); 1e4 satisfies the constraints in one
+#: or two updates and sparse LU copes with the conditioning.
+EPS_U_FACTOR = 1e4
 
 
 def solver_settings(case) -> SolverSettings:

@@ -116,6 +116,7 @@ class Solver:
         free = np.ones(self.ndofs, dtype=bool)
         free[problem.fixed_dofs] = False
         self.free = np.flatnonzero(free)
+        self._free_block = self._submatrix_map(self.free)
         self.u = np.zeros(self.ndofs)
         self.du_last = np.zeros(self.ndofs)   # last converged increment (predictor)
         self.dt_last = 0.0
@@ -129,6 +130,19 @@ class Solver:
         self.history: list[StepRecord] = []
 
     # --- residual and tangent -------------------------------------------------------
+    def _submatrix_map(self, keep: np.ndarray):
+        """Positions in the global CSR data of the block K[keep][:, keep], computed once
+        (the pattern is fixed), so each iteration extracts it by one gather."""
+        a = self.assembly
+        tagged = sp.csr_matrix((np.arange(1, a.nnz + 1, dtype=float), a.indices, a.indptr),
+                               shape=(self.ndofs,) * 2)[keep][:, keep]
+        return tagged.data.astype(np.int64) - 1, tagged.indices, tagged.indptr
+
+    def _free_part(self, K: sp.csr_matrix) -> sp.csr_matrix:
+        pos, indices, indptr = self._free_block
+        n = len(self.free)
+        return sp.csr_matrix((K.data[pos], indices, indptr), shape=(n, n))
+
     def _evaluate(self, u: np.ndarray, t: float):
         """Residual, tangent and the reaction norm at (u, t); raises StepFailed."""
         F = self.volume.apply(u)
@@ -181,7 +195,7 @@ class Solver:
                 break
             if it > 3 and residuals[-1] > 1e3 * residuals[0]:
                 raise StepFailed(f"Newton diverged (|R|/ref = {residuals[-1]:.3g})")
-            Kff = K[free][:, free]
+            Kff = self._free_part(K)
             try:
                 du = np.zeros_like(u)
                 du[free] = -self.linear.solve(Kff, R[free])
