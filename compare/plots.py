@@ -344,6 +344,18 @@ def revolved_polydata(snap: Snapshot, name: str = "q", angle: float = 270.0,
     return mesh.extrude_rotate(resolution=resolution, angle=angle, capping=True)
 
 
+def _quiet_vtk():
+    """Silence VTK's own stderr warnings (e.g. "bad X server connection" before it
+    falls back to off-screen rendering) until the returned function is called."""
+    try:
+        from vtkmodules.vtkCommonCore import vtkLogger
+    except Exception:
+        return lambda: None
+    before = vtkLogger.GetCurrentVerbosityCutoff()
+    vtkLogger.SetStderrVerbosity(vtkLogger.VERBOSITY_ERROR)
+    return lambda: vtkLogger.SetStderrVerbosity(before)
+
+
 def plot_revolved(out: Path, runs: dict[str, MethodRun], name: str = "q") -> Path | None:
     """``figures/revolved.png``: the final deformed bodies in 3D, side by side.
 
@@ -353,6 +365,7 @@ def plot_revolved(out: Path, runs: dict[str, MethodRun], name: str = "q") -> Pat
     if not with_snaps:
         return None
     path = Path(out) / "figures" / "revolved.png"
+    quiet = _quiet_vtk()
     try:
         import pyvista as pv
 
@@ -388,6 +401,8 @@ def plot_revolved(out: Path, runs: dict[str, MethodRun], name: str = "q") -> Pat
     except Exception as e:  # rendering is optional: never fail a run for it
         log.warning("revolved view skipped: %s", e)
         return None
+    finally:
+        quiet()
     log.info("wrote %s", path)
     return path
 
