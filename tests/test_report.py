@@ -19,7 +19,7 @@ import pytest
 
 from compare import metrics as M
 from compare.plots import color_range, contact_profile, plot_run, select_stages
-from compare.report import render_html, render_markdown, write_report
+from compare.report import render_html, render_markdown
 from foamfe.case import build_mesh, case_to_toml, load_case, parse_case
 from foamfe.fem import fem_discretization
 from foamfe.output import RunWriter, write_case_toml
