@@ -51,7 +51,7 @@ class ContactTerm:
         return -self.response.f, -self.response.K
 
     def augment(self, y: np.ndarray, t: float) -> bool:
-        """Uzawa update until the penetration and the multiplier change are small.
+        r"""Uzawa update until the penetration and the multiplier change are small.
 
         The change of the multipliers is measured as the gap it corresponds to,
         :math:`\max |t_N - \lambda_N| / \varepsilon_N \le tol_{gap}`, so one
