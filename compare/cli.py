@@ -1,4 +1,4 @@
-"""The command line: ``python -m compare run|plot|bench|stability|material``.
+"""The command line: ``python -m compare run|sweep|plot|bench|stability|material``.
 
 Exit status: 0 ok, 1 the run stopped early (partial results stay on disk), 2 invalid
 input — reported as one line ``error: <file>: <field>: <what>; allowed: <what>`` on
@@ -85,6 +85,26 @@ def cmd_run(args) -> int:
                         restart=restart))
 
 
+def cmd_sweep(args) -> int:
+    """Parameter sweep: ``compare.sweep.run_sweep``; 0 if every run finished, else 1."""
+    from compare.sweep import parse_vary
+
+    vary = parse_vary(args.vary or [])
+    if args.workers is not None and args.workers < 1:
+        raise _input_error("--workers", f"{args.workers}", "an integer >= 1")
+    from compare.executor import ExecutorError
+    from compare.sweep import FINISHED, run_sweep
+
+    methods = ["fem", "efg"] if args.method == "both" else [args.method]
+    try:
+        rows = run_sweep(args.case, vary, methods=methods, out=args.out, sets=args.set or [],
+                         workers=args.workers, scheduler=args.scheduler, quiet=args.quiet)
+    except ExecutorError as e:
+        raise _input_error("--scheduler", str(e), "the address of a running dask.distributed "
+                           "scheduler, with dask installed") from None
+    return EXIT_OK if all(r.get("status") == FINISHED for r in rows) else EXIT_STOPPED
+
+
 def cmd_plot(args) -> int:
     """Figures of a finished run: ``compare.plots.plot_run(DIR)``."""
     out = Path(args.dir)
@@ -155,6 +175,24 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", metavar="DIR", help="results directory (default results/<name>)")
     p.add_argument("--restart", metavar="DIR", help="continue from the checkpoint in DIR")
     p.set_defaults(func=cmd_run)
+
+    p = sub.add_parser("sweep", parents=[common, sets], help="parameter sweep over a case",
+                       description="Run CASE for every combination of the --vary values "
+                                   "(one run directory each) on a local process pool or a "
+                                   "Dask cluster; writes DIR/sweep.csv and DIR/sweep.png. "
+                                   "Runs already finished are skipped (resume).")
+    p.add_argument("case", metavar="CASE", help="TOML case file")
+    p.add_argument("--vary", action="append", metavar="KEY=V1,V2,...",
+                   help="values of one case key (keys as in --set; repeatable: the "
+                        "Cartesian product is run), e.g. --vary mesh.size=5,10")
+    p.add_argument("--method", choices=("fem", "efg", "both"), default="both")
+    p.add_argument("--out", metavar="DIR", help="sweep directory (default "
+                                                "results/<name>-sweep)")
+    p.add_argument("--workers", type=int, metavar="N",
+                   help="local worker processes (default: one per core)")
+    p.add_argument("--scheduler", metavar="ADDRESS",
+                   help="run on a dask.distributed scheduler, e.g. tcp://host:8786")
+    p.set_defaults(func=cmd_sweep)
 
     p = sub.add_parser("plot", parents=[common], help="figures from a finished run")
     p.add_argument("dir", metavar="DIR", help="results directory of a run")

@@ -40,7 +40,7 @@ def test_help_is_fast_and_every_subcommand_has_help():
                        capture_output=True, text=True, timeout=60)
     assert r.returncode == 0 and "run" in r.stdout and "material" in r.stdout
     assert time.perf_counter() - t0 < 10.0
-    for sub in ("run", "plot", "bench", "stability", "material"):
+    for sub in ("run", "sweep", "plot", "bench", "stability", "material"):
         r = subprocess.run([sys.executable, "-m", "compare", sub, "--help"], cwd=ROOT,
                            capture_output=True, text=True, timeout=60)
         assert r.returncode == 0 and "usage" in r.stdout, sub

@@ -1,0 +1,266 @@
+"""Parameter sweeps: combinations, the executor, equality with single runs, resume,
+local failures, the Dask back end and the command line."""
+
+from __future__ import annotations
+
+import csv
+import json
+import logging
+import os
+import re
+import shutil
+import sys
+from pathlib import Path
+
+import pytest
+
+from compare import cli
+from compare.executor import THREAD_VARIABLES, open_executor
+from compare.sweep import (COLUMNS, case_from_text, combinations, parse_vary, read_run,
+                           run_sweep, split_values)
+from foamfe.case import CaseError, build_mesh, load_case
+
+ROOT = Path(__file__).resolve().parents[1]
+HOMOGENEOUS = ROOT / "cases" / "verify" / "homogeneous_compression.toml"
+VARY = {"mesh.size": ["5", "10"], "efg.support_factor": ["1.5", "2.0"]}
+#: the columns a run must reproduce exactly (wall_time is a measurement)
+COMPARED = ("status", "reason", "dofs", "steps", "newton_iterations", "final_force",
+            "peak_force", "run")
+
+
+def read_csv(path: Path) -> list[dict]:
+    with open(path, newline="") as f:
+        return list(csv.DictReader(f))
+
+
+def without_wall_time(rows: list[dict]) -> list[dict]:
+    return [{k: v for k, v in r.items() if k != "wall_time"} for r in rows]
+
+
+@pytest.fixture(autouse=True)
+def restore_logging():
+    root = logging.getLogger()
+    handlers, level = list(root.handlers), root.level
+    yield
+    root.handlers[:] = handlers
+    root.setLevel(level)
+
+
+# ---------------------------------------------------------------- combinations
+
+def test_values_split_on_top_level_commas_only():
+    assert split_values("5, 10") == ["5", "10"]
+    assert split_values("[2,4],[3,6]") == ["[2,4]", "[3,6]"]
+    assert split_values('"a,b",c') == ['"a,b"', "c"]
+
+
+def test_parse_vary_and_run_names():
+    vary = parse_vary(["mesh.size=5,10", "efg.support_factor=1.5,2"])
+    assert vary == {"mesh.size": ["5", "10"], "efg.support_factor": ["1.5", "2"]}
+    combos = combinations(vary)
+    assert [c.name for c in combos] == [
+        "mesh.size=5__efg.support_factor=1.5", "mesh.size=5__efg.support_factor=2",
+        "mesh.size=10__efg.support_factor=1.5", "mesh.size=10__efg.support_factor=2"]
+    assert combos[1].overrides == ["mesh.size=5", "efg.support_factor=2"]
+    assert combinations({"mesh.divisions": ["[2, 4]"]})[0].name == "mesh.divisions=2x4"
+    for bad in (["mesh.size"], ["size=5"], ["mesh.size=5,,10"], ["mesh.size=5,5"],
+                ["mesh.size=5", "mesh.size=10"], []):
+        with pytest.raises(CaseError) as e:
+            parse_vary(bad)
+        assert e.value.field == "--vary"
+
+
+def test_mesh_size_override_replaces_divisions():
+    text = HOMOGENEOUS.read_text()
+    case = case_from_text(text, ["mesh.size=5"], str(HOMOGENEOUS))
+    assert case.mesh.divisions is None and case.mesh.size == 5.0
+    assert case.mesh.resolve(case.geometry) == (2, 4)  # radius 10, height 20
+    back = case_from_text(text.replace("divisions = [3, 6]", "size = 5.0"), [], "x")
+    assert case == back
+    with pytest.raises(CaseError):  # load_case itself refuses both
+        load_case(HOMOGENEOUS, ["mesh.size=5"])
+    with pytest.raises(CaseError) as e:
+        case_from_text(text, ["mesh.size=-1"], "x")
+    assert e.value.field == "mesh.size"
+
+
+# ---------------------------------------------------------------- executor
+
+def _thread_settings() -> tuple[str, ...]:
+    return tuple(os.environ.get(v, "") for v in THREAD_VARIABLES)
+
+
+def test_local_pool_limits_numeric_threads_and_task_count():
+    with open_executor(workers=4, tasks=2) as ex:
+        assert ex.kind == "process" and ex.workers == 2
+        got = [f.result(timeout=120) for f in [ex.submit(_thread_settings) for _ in range(2)]]
+    assert got == [("1", "1", "1")] * 2
+    with pytest.raises(ValueError):
+        open_executor(workers=0)
+
+
+# ---------------------------------------------------------------- the sweep
+
+def run_alone(tmp: Path, combo_values: dict) -> dict:
+    """Run one combination by itself, without the sweep code: the case file with the
+    mesh size written in, the support factor by --set, run_method in this process."""
+    from compare.run import run_method
+
+    size, factor = combo_values["mesh.size"], combo_values["efg.support_factor"]
+    path = tmp / f"case_{size}.toml"
+    path.write_text(HOMOGENEOUS.read_text().replace("divisions = [3, 6]", f"size = {size}"))
+    case = load_case(path, [f"efg.support_factor={factor}"])
+    name = f"mesh.size={size}__efg.support_factor={factor}"
+    run_method(case, "efg", build_mesh(case), tmp / "alone" / name, quiet=True)
+    return read_run(tmp / "alone" / name, "efg")
+
+
+@pytest.fixture(scope="module")
+def local_sweep(tmp_path_factory):
+    out = tmp_path_factory.mktemp("sweep") / "local"
+    rows = run_sweep(HOMOGENEOUS, VARY, methods=["efg"], out=out, workers=2, quiet=True)
+    return out, rows
+
+
+def test_local_sweep_equals_single_runs(local_sweep, tmp_path):
+    out, rows = local_sweep
+    table = read_csv(out / "sweep.csv")
+    assert list(table[0]) == [*VARY, *COLUMNS]
+    assert [(r["mesh.size"], r["efg.support_factor"]) for r in table] == [
+        ("5", "1.5"), ("5", "2.0"), ("10", "1.5"), ("10", "2.0")]
+    assert all(r["status"] == "finished" and r["method"] == "efg" for r in table)
+    assert {r["dofs"] for r in table} == {"90", "30"}  # (2, 4) and (1, 2) TRI6 cells
+    assert (out / "sweep.png").stat().st_size > 0
+    for r in table:
+        alone = run_alone(tmp_path, r)
+        for k in COMPARED:
+            assert r[k] == ("" if alone[k] is None else
+                            repr(alone[k]) if isinstance(alone[k], float) else str(alone[k])), k
+        assert float(r["wall_time"]) > 0
+        run_dir = out / r["run"]
+        assert (run_dir / "case.toml").is_file() and (run_dir / "efg" / "curve.csv").is_file()
+    # the row dicts returned are those of the file
+    assert [r["run"] for r in rows] == [r["run"] for r in table]
+
+
+def test_resume_runs_only_the_missing_combinations(local_sweep, tmp_path, caplog):
+    src, _ = local_sweep
+    out = tmp_path / "resumed"
+    shutil.copytree(src, out)
+    before = read_csv(out / "sweep.csv")
+    runs = sorted(p for p in out.iterdir() if p.is_dir())
+    stamps = {p.name: (p / "efg" / "run.json").stat().st_mtime_ns for p in runs}
+    lost = out / "mesh.size=10__efg.support_factor=1.5" / "efg" / "run.json"
+    lost.unlink()  # as if the sweep had been killed during this run
+    stopped = out / "mesh.size=5__efg.support_factor=2.0" / "efg" / "run.json"
+    summary = json.loads(stopped.read_text())
+    stopped.write_text(json.dumps({**summary, "status": "interrupted"}))
+    stamps[stopped.parent.parent.name] = stopped.stat().st_mtime_ns
+
+    caplog.set_level(logging.INFO, logger="compare.sweep")
+    run_sweep(HOMOGENEOUS, VARY, methods=["efg"], out=out, workers=2, quiet=True)
+    assert "2 already finished, 0 rejected, 2 to run" in caplog.text
+    done = re.findall(r"sweep \d/\d: (\S+) EFG finished", caplog.text)
+    assert sorted(done) == sorted([lost.parent.parent.name, stopped.parent.parent.name])
+    for p in runs:
+        changed = (p / "efg" / "run.json").stat().st_mtime_ns != stamps[p.name]
+        assert changed == (p.name in done), p.name
+    after = {r["run"]: r for r in without_wall_time(read_csv(out / "sweep.csv"))}
+    assert after == {r["run"]: r for r in without_wall_time(before)}
+
+    # nothing left to do: no executor, same table
+    caplog.clear()
+    run_sweep(HOMOGENEOUS, VARY, methods=["efg"], out=out, workers=2, quiet=True)
+    assert "4 already finished, 0 rejected, 0 to run" in caplog.text
+    # a changed base case is not "already finished"
+    caplog.clear()
+    run_sweep(HOMOGENEOUS, {"mesh.size": ["10"], "efg.support_factor": ["2.0"]},
+              methods=["efg"], out=out, sets=["solver.tol=1e-7"], workers=1, quiet=True)
+    assert "0 already finished, 0 rejected, 1 to run" in caplog.text
+
+
+def test_failures_and_rejections_stay_local(tmp_path):
+    out = tmp_path / "bad"
+    vary = {"mesh.size": ["10", "-1"], "efg.support_factor": ["0.5", "2.0"]}
+    rows = run_sweep(HOMOGENEOUS, vary, methods=["efg"], out=out, workers=2, quiet=True)
+    table = {(r["mesh.size"], r["efg.support_factor"]): r for r in read_csv(out / "sweep.csv")}
+    assert len(rows) == len(table) == 4
+    assert table["10", "2.0"]["status"] == "finished"
+    failed = table["10", "0.5"]
+    assert failed["status"] == "failed" and failed["reason"].startswith("EFGStabilityError")
+    assert "Traceback" in (out / failed["run"] / "efg" / "error.txt").read_text()
+    for factor in ("0.5", "2.0"):
+        r = table["-1", factor]
+        assert r["status"] == "rejected" and "mesh.size" in r["reason"]
+        assert not (out / r["run"]).exists()
+
+
+def test_dask_local_cluster_gives_the_same_table(local_sweep, tmp_path):
+    pytest.importorskip("distributed")
+    from distributed import LocalCluster
+
+    src, _ = local_sweep
+    with LocalCluster(n_workers=2, threads_per_worker=1, processes=False,
+                      dashboard_address=None) as cluster:
+        rows = run_sweep(HOMOGENEOUS, VARY, methods=["efg"], out=tmp_path / "dask",
+                         scheduler=cluster.scheduler_address, quiet=True)
+    assert all(r["status"] == "finished" for r in rows)
+    assert without_wall_time(read_csv(tmp_path / "dask" / "sweep.csv")) == \
+        without_wall_time(read_csv(src / "sweep.csv"))
+
+
+# ---------------------------------------------------------------- command line
+
+def test_cli_sweep_arguments_and_exit_codes(monkeypatch, tmp_path, capsys):
+    calls = []
+    status = {"value": "finished"}
+
+    def fake_run_sweep(case, vary, **kw):
+        calls.append((case, vary, kw))
+        return [{"status": status["value"]}]
+
+    import compare.sweep
+    monkeypatch.setattr(compare.sweep, "run_sweep", fake_run_sweep)
+    argv = ["sweep", str(HOMOGENEOUS), "--vary", "mesh.size=5,10", "--vary",
+            "efg.support_factor=1.5,2", "--method", "efg", "--out", str(tmp_path),
+            "--workers", "2", "--set", "solver.tol=1e-7", "--quiet"]
+    assert cli.main(argv) == 0
+    case, vary, kw = calls[-1]
+    assert case == str(HOMOGENEOUS)
+    assert vary == {"mesh.size": ["5", "10"], "efg.support_factor": ["1.5", "2"]}
+    assert kw == {"methods": ["efg"], "out": str(tmp_path), "sets": ["solver.tol=1e-7"],
+                  "workers": 2, "scheduler": None, "quiet": True}
+    status["value"] = "stopped"
+    assert cli.main(argv[:4]) == 1
+    assert calls[-1][2]["methods"] == ["fem", "efg"] and calls[-1][2]["workers"] is None
+    n = len(calls)
+    capsys.readouterr()
+    for bad in (["--workers", "0"], ["--vary", "mesh.size"]):
+        assert cli.main(["sweep", str(HOMOGENEOUS), "--vary", "mesh.size=5", *bad]) == 2
+        err = capsys.readouterr().err.splitlines()
+        assert len(err) == 1 and err[0].startswith("error: "), err
+    assert len(calls) == n
+
+    from compare.executor import ExecutorError
+
+    def no_scheduler(*a, **kw):
+        raise ExecutorError("no Dask scheduler at 'tcp://nowhere:1'")
+    monkeypatch.setattr(compare.sweep, "run_sweep", no_scheduler)
+    assert cli.main(argv[:4] + ["--scheduler", "tcp://nowhere:1"]) == 2
+    assert "--scheduler" in capsys.readouterr().err
+
+
+def test_cli_sweep_invalid_base_case_exits_2(tmp_path, capsys):
+    assert cli.main(["sweep", str(HOMOGENEOUS), "--vary", "mesh.size=5", "--set",
+                     "efg.support_factor=-1", "--out", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err
+    assert "efg.support_factor" in err and "Traceback" not in err
+    assert not (tmp_path / "o").exists()
+
+
+def test_scheduler_without_dask_or_server_is_an_executor_error(monkeypatch):
+    from compare.executor import ExecutorError
+
+    monkeypatch.setitem(sys.modules, "distributed", None)  # not installed
+    with pytest.raises(ExecutorError, match="not installed"):
+        open_executor(scheduler="tcp://127.0.0.1:1")
