@@ -1,11 +1,24 @@
-"""Run a case with FEM, EFG or both on identical DOFs, writing results step by step."""
+"""Run a case with FEM, EFG or both on identical DOFs, writing results step by step.
+
+Robustness contract (INTERFACE.md): whatever happens — Newton failure, SIGINT, SIGTERM —
+the files in ``DIR/<method>/`` describe the same converged step: ``curve.csv`` holds one
+row per converged step, ``fields.pvd`` only complete snapshots, ``checkpoint.npz`` the
+state of the last row and ``run.json`` the status (finished | stopped | interrupted).
+Signals are deferred while a step's results are written, so a step is either fully on
+disk or not at all; ``--restart DIR`` resumes from the checkpoint and reproduces the
+uninterrupted run.
+"""
 
 from __future__ import annotations
 
+import contextlib
+import json
 import logging
 import signal
 import sys
+import threading
 import time
+import tomllib
 from pathlib import Path
 
 import numpy as np
@@ -13,6 +26,10 @@ import numpy as np
 log = logging.getLogger(__name__)
 
 METHODS = ("fem", "efg")
+
+#: Case sections that may change between a run and its restart (numerical controls
+#: only); anything else would make the checkpoint belong to another problem.
+RESTART_MUTABLE = ("case", "loading", "solver", "output")
 
 
 def build_discretization(case, mesh, method: str):
@@ -28,8 +45,59 @@ class _Terminated(Exception):
     """SIGTERM, handled like Ctrl-C."""
 
 
-def _raise_terminated(signum, frame):
-    raise _Terminated()
+class SignalGuard:
+    """SIGINT/SIGTERM as exceptions, deferred inside :meth:`deferred` sections.
+
+    Outside a deferred section SIGINT raises ``KeyboardInterrupt`` and SIGTERM
+    ``_Terminated`` at once (so a long Newton iteration is interrupted); inside one the
+    signal is remembered and raised when the outermost section ends, so the section
+    (writing one step's results) is never torn. Handlers can only be installed in the
+    main thread; elsewhere the guard does nothing.
+    """
+
+    SIGNALS = (signal.SIGINT, signal.SIGTERM)
+
+    def __init__(self):
+        self.depth = 0
+        self.pending: int | None = None
+        self._previous: dict = {}
+
+    def _handler(self, signum, frame):
+        if self.depth > 0:
+            self.pending = signum
+            return
+        self._raise(signum)
+
+    @staticmethod
+    def _raise(signum):
+        if signum == signal.SIGINT:
+            raise KeyboardInterrupt()
+        raise _Terminated()
+
+    def __enter__(self):
+        if threading.current_thread() is threading.main_thread():
+            for s in self.SIGNALS:
+                self._previous[s] = signal.signal(s, self._handler)
+        return self
+
+    def __exit__(self, *exc):
+        for s, h in self._previous.items():
+            signal.signal(s, h)
+        self._previous.clear()
+        return False
+
+    @contextlib.contextmanager
+    def deferred(self):
+        """A section that signals cannot tear; a signal received inside is raised at
+        its end (unless another exception is already propagating)."""
+        self.depth += 1
+        try:
+            yield
+        finally:
+            self.depth -= 1
+        if self.depth == 0 and self.pending is not None:
+            signum, self.pending = self.pending, None
+            self._raise(signum)
 
 
 def _progress(quiet: bool):
@@ -48,61 +116,92 @@ def point_fields(state) -> dict[str, np.ndarray]:
     return {"q": state.q, "p": state.p, "eps_v_p": state.eps_v_p, "rho_rel": state.rho_rel}
 
 
+def _frozen(data: dict) -> dict:
+    """A deep copy of checkpoint data (the solver may reuse its arrays)."""
+    return {k: (np.array(v, copy=True) if isinstance(v, np.ndarray) else v)
+            for k, v in data.items()}
+
+
 def run_method(case, method: str, mesh, out: Path, quiet: bool = False,
                restart: Path | None = None) -> dict:
-    """Run one method; returns its run.json summary (status finished|stopped|interrupted)."""
+    """Run one method; returns its run.json summary (status finished|stopped|interrupted).
+
+    With ``restart`` the solver resumes from ``DIR/<method>/checkpoint.npz`` (rows and
+    snapshots after it are dropped); without a checkpoint the method starts afresh.
+    The checkpoint written on a stop or an interruption is the state of the last
+    converged step, i.e. of the last row of ``curve.csv``.
+    """
     from foamfe.case import build_material
     from foamfe.output import RunWriter
     from foamfe.problem import build_problem, solver_settings
     from foamfe.solver import Solver
 
     t0 = time.perf_counter()
-    disc = build_discretization(case, mesh, method)
-    material = build_material(case)
-    solver = Solver(build_problem(case, disc, material), solver_settings(case))
-    writer = RunWriter(out, disc, method, restart=restart is not None)
-    wall0 = 0.0
-    if restart is not None:
-        data = writer.load_checkpoint()
-        if data is None:
-            raise FileNotFoundError(f"{out / method}: no checkpoint to restart from")
-        solver.restore(data)
-        wall0 = float(data.get("wall_time", 0.0))
-    summary = {"method": method, "status": "running", "reason": "", "steps": solver.step,
-               "newton_iterations": solver.total_iterations, "wall_time": wall0,
-               "dofs": disc.ndofs, "cells": len(mesh.cells), "points": disc.volume.size}
-    writer.write_summary(summary)
-    if restart is None:
-        writer.write_fields(0.0, solver.u, point_fields(solver.state))
-    every = case.output.checkpoint_every
-    bar = _progress(quiet)
+    with SignalGuard() as guard:
+        try:
+            disc = build_discretization(case, mesh, method)
+            material = build_material(case)
+            solver = Solver(build_problem(case, disc, material), solver_settings(case))
+        except (KeyboardInterrupt, _Terminated):
+            log.warning("%s: interrupted while setting up; nothing written", method.upper())
+            return {"method": method, "status": "interrupted", "reason": "interrupted during "
+                    "set-up", "steps": 0, "newton_iterations": 0, "wall_time": 0.0, "dofs": 0}
+        with guard.deferred():
+            writer = RunWriter(out, disc, method, restart=restart is not None)
+            data = writer.load_checkpoint() if restart is not None else None
+            wall0 = 0.0
+            if data is not None:
+                if np.shape(data["u"]) != (disc.ndofs,):
+                    raise ValueError(f"{writer.checkpoint_path}: {np.shape(data['u'])} "
+                                     f"displacements for {disc.ndofs} DOFs (another case?)")
+                solver.restore(data)
+                wall0 = float(data.get("wall_time", 0.0))
+                log.info("%s: restarting at step %d, t = %.6g", method.upper(), solver.step,
+                         solver.t)
+            summary = {"method": method, "status": "running", "reason": "",
+                       "steps": solver.step, "newton_iterations": solver.total_iterations,
+                       "wall_time": wall0, "dofs": disc.ndofs, "cells": len(mesh.cells),
+                       "points": disc.volume.size}
+            writer.write_summary(summary)
+            if data is None:
+                writer.write_fields(0.0, solver.u, point_fields(solver.state))
+            committed = _frozen(solver.checkpoint())  # state of the last curve row
+        every = case.output.checkpoint_every
+        bar = _progress(quiet)
 
-    def on_step(rec):
-        wall = wall0 + time.perf_counter() - t0
-        writer.write_step({"t": rec.t, "displacement": rec.displacement, "force": rec.force,
-                           "newton_iters": rec.iterations, "wall_time": wall, "step": rec.step,
-                           "dt": rec.dt})
-        if rec.output and case.output.fields:
-            writer.write_fields(rec.t, solver.u, point_fields(solver.state))
-        if every and rec.step % every == 0:
-            writer.save_checkpoint({**solver.checkpoint(), "wall_time": wall})
-        summary.update(steps=rec.step, newton_iterations=solver.total_iterations, wall_time=wall)
-        if bar is not None:
-            bar.update(rec.t - bar.n)
+        def on_step(rec):
+            nonlocal committed
+            with guard.deferred():
+                wall = wall0 + time.perf_counter() - t0
+                committed = _frozen(solver.checkpoint())
+                writer.write_step({"t": rec.t, "displacement": rec.displacement,
+                                   "force": rec.force, "newton_iters": rec.iterations,
+                                   "wall_time": wall, "step": rec.step, "dt": rec.dt})
+                if rec.output and case.output.fields:
+                    writer.write_fields(rec.t, solver.u, point_fields(solver.state))
+                if every and rec.step % every == 0:
+                    writer.save_checkpoint({**committed, "wall_time": wall})
+                summary.update(steps=rec.step, newton_iterations=solver.total_iterations,
+                               wall_time=wall)
+            if bar is not None:
+                bar.update(rec.t - bar.n)
 
-    previous = signal.signal(signal.SIGTERM, _raise_terminated)
-    try:
-        status, reason = solver.run(on_step)
-    except (KeyboardInterrupt, _Terminated):
-        status, reason = "interrupted", f"interrupted at t = {solver.t:.6g} (last converged step)"
-    finally:
-        signal.signal(signal.SIGTERM, previous)
-        if bar is not None:
-            bar.close()
-    summary.update(status=status, reason=reason, wall_time=wall0 + time.perf_counter() - t0)
-    if status != "finished":
-        writer.save_checkpoint({**solver.checkpoint(), "wall_time": summary["wall_time"]})
-    writer.write_summary(summary)
+        try:
+            status, reason = solver.run(on_step)
+        except (KeyboardInterrupt, _Terminated) as err:
+            name = "SIGINT" if isinstance(err, KeyboardInterrupt) else "SIGTERM"
+            status = "interrupted"
+            reason = (f"{name} at t = {solver.t:.6g}; resume from the last converged step "
+                      f"(step {summary['steps']}) with --restart")
+        finally:
+            if bar is not None:
+                bar.close()
+        with guard.deferred():
+            summary.update(status=status, reason=reason,
+                           wall_time=wall0 + time.perf_counter() - t0)
+            if status != "finished":
+                writer.save_checkpoint({**committed, "wall_time": summary["wall_time"]})
+            writer.write_summary(summary)
     (log.info if status == "finished" else log.warning)(
         "%s: %s (%s) — %d steps, %d Newton iterations, %.2f s, %d DOFs", method.upper(),
         status, reason, summary["steps"], summary["newton_iterations"], summary["wall_time"],
@@ -110,19 +209,61 @@ def run_method(case, method: str, mesh, out: Path, quiet: bool = False,
     return summary
 
 
+def check_restart_case(out: Path, text: str) -> None:
+    """Refuse a restart with a case that differs from ``DIR/case.toml`` outside the
+    numerical controls :data:`RESTART_MUTABLE` (raises :class:`CaseError`)."""
+    from foamfe.case import CaseError
+
+    path = Path(out) / "case.toml"
+    if not path.exists():
+        return
+    old, new = tomllib.loads(path.read_text()), tomllib.loads(text)
+    changed = sorted(k for k in set(old) | set(new)
+                     if k not in RESTART_MUTABLE and old.get(k) != new.get(k))
+    if changed:
+        raise CaseError("<command line>", "--restart",
+                        f"the case differs from {path} in [{'], ['.join(changed)}]",
+                        "the same case and --set options as the run being resumed "
+                        f"(only [{'], ['.join(RESTART_MUTABLE)}] may change)")
+
+
+def _finished_summary(out: Path, method: str) -> dict | None:
+    """The run.json of a method that already finished in ``out``, else None."""
+    path = Path(out) / method / "run.json"
+    try:
+        summary = json.loads(path.read_text())
+    except (OSError, ValueError):
+        return None
+    return summary if summary.get("status") == "finished" else None
+
+
 def run_case(case, methods=METHODS, out: Path | None = None, quiet: bool = False,
              restart: Path | None = None) -> int:
-    """Run ``case`` with each method; exit status 0 (all finished) or 1 (stopped early)."""
+    """Run ``case`` with each method; exit status 0 (all finished) or 1 (stopped early
+    or interrupted). With ``restart`` methods that finished are kept as they are and
+    the others resume from their checkpoints."""
     from foamfe.case import build_mesh, case_to_toml
     from foamfe.output import write_case_toml
 
     out = Path(restart or out or Path("results") / case.case.name)
+    text = case_to_toml(case)
+    if restart is not None:
+        check_restart_case(out, text)
     out.mkdir(parents=True, exist_ok=True)
-    write_case_toml(out, case_to_toml(case))
+    write_case_toml(out, text)
     mesh = build_mesh(case)
     summaries = {}
     for method in methods:
-        summaries[method] = run_method(case, method, mesh, out, quiet, restart)
+        done = _finished_summary(out, method) if restart is not None else None
+        if done is not None:
+            log.info("%s: already finished in %s; kept", method.upper(), out)
+            summaries[method] = done
+            continue
+        try:
+            summaries[method] = run_method(case, method, mesh, out, quiet, restart)
+        except (KeyboardInterrupt, _Terminated):  # a signal just after the last write
+            log.warning("%s: interrupted after its results were written", method.upper())
+            return 1
         if summaries[method]["status"] == "interrupted":
             return 1
     from compare.plots import plot_run
