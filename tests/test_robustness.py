@@ -1,0 +1,247 @@
+"""Robustness of a run: divergence, SIGTERM/SIGINT, restart (INTERFACE.md contract).
+
+Every check reads the files a real ``python -m compare run`` subprocess left on disk:
+the partial results of a stopped or interrupted run must be consistent (one curve row
+per converged step, snapshots only of converged steps, the checkpoint at the last row,
+no NaN/Inf anywhere) and a restart must reproduce the uninterrupted run.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+import re
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+CASE = ROOT / "cases" / "verify" / "homogeneous_compression.toml"
+#: fixed steps, small checkpoint interval: long enough to be interrupted mid-run
+RESTART_SET = ["loading.adaptive=false", "loading.steps=30", "loading.outputs=5",
+               "output.checkpoint_every=2"]
+
+
+def compare_cmd(*args: str, sets=()) -> list[str]:
+    cmd = [sys.executable, "-m", "compare", *args, "--quiet"]
+    for s in sets:
+        cmd += ["--set", s]
+    return cmd
+
+
+def read_curve(path: Path) -> tuple[list[str], np.ndarray]:
+    with open(path, newline="") as f:
+        rows = list(csv.reader(f))
+    return rows[0], np.array([[float(v) for v in r] for r in rows[1:]])
+
+
+def strict_json(path: Path) -> dict:
+    def refuse(name):
+        raise ValueError(f"{path}: {name} in JSON")
+    return json.loads(path.read_text(), parse_constant=refuse)
+
+
+def check_consistent(d: Path, status: str) -> tuple[dict, np.ndarray]:
+    """The files of one method directory agree with each other and are finite."""
+    import meshio
+
+    summary = strict_json(d / "run.json")
+    assert summary["status"] == status, summary
+    if (d / "curve.csv").exists():
+        header, rows = read_curve(d / "curve.csv")
+        assert header[:5] == ["t", "displacement", "force", "newton_iters", "wall_time"]
+    else:
+        rows = np.zeros((0, 5))
+    assert np.all(np.isfinite(rows))
+    assert len(rows) == summary["steps"]
+    t_last = rows[-1, 0] if len(rows) else 0.0
+    if len(rows):
+        assert np.all(np.diff(rows[:, 0]) > 0)
+    ck = np.load(d / "checkpoint.npz")
+    assert float(ck["t"]) == pytest.approx(t_last, abs=1e-14)
+    assert int(ck["step"]) == len(rows)
+    for k in ck.files:
+        if k.endswith(".xi"):  # contact slip history: NaN is its "not in contact" mark
+            free = np.isnan(ck[k])
+            assert np.all(ck[k.replace(".xi", ".t_T")][free] == 0.0), k
+            assert np.all(np.isfinite(ck[k][~free])), k
+        else:
+            assert np.all(np.isfinite(ck[k])), k
+    snaps = re.findall(r'timestep="([^"]+)"[^>]*file="([^"]+)"', (d / "fields.pvd").read_text())
+    assert snaps and float(snaps[0][0]) == 0.0
+    listed = set()
+    for t, f in snaps:
+        assert float(t) <= t_last + 1e-12
+        m = meshio.read(d / f)
+        for name, arr in m.point_data.items():
+            assert np.all(np.isfinite(arr)), (f, name)
+        listed.add(Path(f).name)
+    assert {p.name for p in (d / "fields").glob("*.vtu")} == listed  # no orphans
+    return summary, rows
+
+
+# ----------------------------------------------------------------- divergence
+
+def test_divergence_stops_after_cutback_with_partial_results(tmp_path):
+    """25 mm on a 20 mm cylinder: the densifying foam stiffens without bound, so the
+    increments are cut back to min_step and the run stops; exit 1, partial results."""
+    out = tmp_path / "div"
+    r = subprocess.run(compare_cmd("run", str(CASE), "--out", str(out),
+                                   sets=["obstacle.0.displacement=[0.0, -25.0]",
+                                         "loading.min_step=1e-2"]),
+                       cwd=ROOT, capture_output=True, text=True, timeout=600)
+    assert r.returncode == 1, r.stderr
+    assert "Traceback" not in r.stderr
+    for method in ("fem", "efg"):
+        summary, rows = check_consistent(out / method, "stopped")
+        m = re.match(r"step (\d+) at t = (\S+) \(dt = (\S+)\) failed: (.+)", summary["reason"])
+        assert m, summary["reason"]
+        assert int(m[1]) == summary["steps"] + 1
+        assert float(m[3]) * 0.5 < 1e-2 <= float(m[3])  # cut back down to min_step
+        t_fail = float(m[2])
+        assert t_fail < 1.0 and (len(rows) == 0 or t_fail > rows[-1, 0])
+    assert (out / "report.md").exists()  # the figures/report of a stopped run
+
+
+def test_no_converged_step_exit_1_and_clean_files(tmp_path):
+    """max_iter = 1 without adaptivity: not even the first step converges."""
+    out = tmp_path / "none"
+    r = subprocess.run(compare_cmd("run", str(CASE), "--out", str(out), "--method", "fem",
+                                   sets=["solver.max_iter=1", "loading.adaptive=false"]),
+                       cwd=ROOT, capture_output=True, text=True, timeout=600)
+    assert r.returncode == 1, r.stderr
+    assert "Traceback" not in r.stderr
+    summary, rows = check_consistent(out / "fem", "stopped")
+    assert len(rows) == 0
+    assert "step 1 at t = 0.05" in summary["reason"]
+    assert "Newton did not converge in 1 iterations" in summary["reason"]
+
+
+# ----------------------------------------------------------------- interruption
+
+@pytest.fixture(scope="module")
+def reference(tmp_path_factory):
+    """The uninterrupted run of the restart case (both methods, in this process)."""
+    from foamfe.case import build_mesh, load_case
+
+    from compare.run import run_method
+
+    out = tmp_path_factory.mktemp("reference")
+    case = load_case(CASE, RESTART_SET)
+    mesh = build_mesh(case)
+    curves = {}
+    for method in ("fem", "efg"):
+        assert run_method(case, method, mesh, out, quiet=True)["status"] == "finished"
+        curves[method] = read_curve(out / method / "curve.csv")[1]
+    return curves
+
+
+def interrupt(out: Path, method: str, rows: int, signum: int) -> subprocess.CompletedProcess:
+    """Start a run and send ``signum`` once ``method`` has written ``rows`` curve rows."""
+    p = subprocess.Popen(compare_cmd("run", str(CASE), "--out", str(out), sets=RESTART_SET),
+                         cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    curve = out / method / "curve.csv"
+    t0 = time.monotonic()
+    try:
+        while not (curve.exists() and curve.read_text().count("\n") > rows):
+            assert p.poll() is None, "the run ended before it could be interrupted"
+            assert time.monotonic() - t0 < 300
+            time.sleep(0.01)
+        p.send_signal(signum)
+        stdout, stderr = p.communicate(timeout=300)
+    finally:
+        if p.poll() is None:
+            p.kill()
+    return subprocess.CompletedProcess(p.args, p.returncode, stdout, stderr)
+
+
+def restart(out: Path) -> subprocess.CompletedProcess:
+    return subprocess.run(compare_cmd("run", str(CASE), "--restart", str(out),
+                                      sets=RESTART_SET),
+                          cwd=ROOT, capture_output=True, text=True, timeout=600)
+
+
+def assert_same_curve(rows: np.ndarray, ref: np.ndarray) -> None:
+    """Same t, displacement and force to 1e-10 relative, same iteration counts."""
+    assert rows.shape == ref.shape
+    for j in range(3):
+        scale = max(np.abs(ref[:, j]).max(), 1e-300)
+        assert np.abs(rows[:, j] - ref[:, j]).max() <= 1e-10 * scale, j
+    assert np.array_equal(rows[:, 3], ref[:, 3])
+
+
+def test_sigterm_during_efg_then_restart_reproduces(tmp_path, reference):
+    out = tmp_path / "term"
+    r = interrupt(out, "efg", 8, signal.SIGTERM)
+    assert r.returncode == 1, r.stderr
+    assert "Traceback" not in r.stderr
+    check_consistent(out / "fem", "finished")
+    summary, rows = check_consistent(out / "efg", "interrupted")
+    assert "SIGTERM" in summary["reason"] and 8 <= len(rows) < 30
+    fem_before = (out / "fem" / "curve.csv").read_text()
+
+    r = restart(out)
+    assert r.returncode == 0, r.stderr
+    assert (out / "fem" / "curve.csv").read_text() == fem_before  # finished: kept
+    for method in ("fem", "efg"):
+        summary, rows = check_consistent(out / method, "finished")
+        assert_same_curve(rows, reference[method])
+    assert summary["steps"] == 30
+
+
+def test_sigint_during_fem_then_restart_reproduces(tmp_path, reference):
+    """Interrupted in FEM: the restart resumes FEM and starts EFG (no checkpoint yet)."""
+    out = tmp_path / "int"
+    r = interrupt(out, "fem", 5, signal.SIGINT)
+    assert r.returncode == 1, r.stderr
+    assert "Traceback" not in r.stderr
+    summary, rows = check_consistent(out / "fem", "interrupted")
+    assert "SIGINT" in summary["reason"] and 5 <= len(rows) < 30
+    assert not (out / "efg").exists()
+
+    r = restart(out)
+    assert r.returncode == 0, r.stderr
+    for method in ("fem", "efg"):
+        _, rows = check_consistent(out / method, "finished")
+        assert_same_curve(rows, reference[method])
+
+
+def test_restart_with_another_case_is_invalid_input(tmp_path):
+    """A checkpoint belongs to one problem: other geometry/mesh/material -> exit 2."""
+    from foamfe.case import case_to_toml, load_case
+
+    from compare import cli
+
+    (tmp_path / "case.toml").write_text(case_to_toml(load_case(CASE, ["mesh.divisions=[2, 4]"])))
+    code = cli.main(["run", str(CASE), "--restart", str(tmp_path), "--quiet"])
+    assert code == 2
+    assert not (tmp_path / "fem").exists()
+    # numerical controls may change (e.g. a smaller min_step to get past a stop)
+    from compare.run import check_restart_case
+
+    check_restart_case(tmp_path, case_to_toml(load_case(CASE, ["mesh.divisions=[2, 4]",
+                                                               "loading.min_step=1e-8"])))
+
+
+def test_signal_guard_defers_inside_a_section():
+    from compare.run import SignalGuard, _Terminated
+
+    before = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)}
+    with SignalGuard() as guard:
+        reached = False
+        with pytest.raises(_Terminated):
+            with guard.deferred():
+                os.kill(os.getpid(), signal.SIGTERM)
+                time.sleep(0.05)
+                reached = True  # the section ran to its end
+        assert reached
+        with pytest.raises(KeyboardInterrupt):
+            os.kill(os.getpid(), signal.SIGINT)
+            time.sleep(1.0)
+    assert {s: signal.getsignal(s) for s in before} == before  # handlers restored
