@@ -18,6 +18,13 @@ never see which one runs the work.
 Each worker solves with one numeric thread: the parallelism is across runs, and
 nested BLAS / MKL-pardiso threads on the same cores would only compete.
 
+Ctrl-C on a terminal reaches the local workers too: a worker that is running a task
+gets the KeyboardInterrupt inside it (so a run can record its state and return),
+an idle one ignores it and leaves the decision to the parent.
+
+As with any ``spawn`` pool, a *script* that opens a local executor must guard its
+top level with ``if __name__ == "__main__":`` (each worker imports the main module).
+
 This module imports neither numpy nor dask at import time.
 """
 
@@ -27,6 +34,7 @@ import concurrent.futures as cf
 import logging
 import multiprocessing
 import os
+import signal
 from dataclasses import dataclass, field
 from typing import Any, Callable
 
@@ -71,14 +79,34 @@ def limit_loaded_threads(n: int = 1) -> bool:
     return True
 
 
+_busy = False  # a local worker is inside a task (SIGINT then interrupts it)
+
+
+def _on_sigint(signum, frame) -> None:
+    """SIGINT in a local worker: interrupt the running task, ignore it when idle."""
+    if _busy:
+        raise KeyboardInterrupt
+
+
+def _run_busy(fn: Callable, args: tuple, kwargs: dict):
+    """Run a task in a local worker with SIGINT armed."""
+    global _busy
+    _busy = True
+    try:
+        return fn(*args, **kwargs)
+    finally:
+        _busy = False
+
+
 def worker_initializer(threads: int = 1) -> None:
-    """Initializer of every local worker process: thread limits, quiet logging.
+    """Initializer of every local worker process: thread limits, SIGINT, quiet logging.
 
     Workers log nothing to the terminal (the parent reports every run; a run's
     own failure is written to its directory), so logging gets a NullHandler at
     level WARNING instead of Python's last-resort stderr handler.
     """
     limit_threads(threads)
+    signal.signal(signal.SIGINT, _on_sigint)
     root = logging.getLogger()
     if not root.handlers:
         root.addHandler(logging.NullHandler())
@@ -104,6 +132,8 @@ class Executor:
 
     def submit(self, fn: Callable, /, *args, **kwargs) -> cf.Future:
         """Schedule ``fn(*args, **kwargs)`` on a worker; returns its future."""
+        if self.kind == "process":
+            return self._pool.submit(_run_busy, fn, args, kwargs)
         return self._pool.submit(fn, *args, **kwargs)
 
     def shutdown(self, wait: bool = True, cancel: bool = False) -> None:
@@ -123,7 +153,7 @@ class Executor:
 
     def __exit__(self, exc_type, exc, tb) -> None:
         # on an error or Ctrl-C: do not start queued tasks; the running ones end on
-        # their own (a local worker gets the terminal's SIGINT and records it)
+        # their own (a local worker gets the terminal's SIGINT inside its task)
         self.shutdown(wait=True, cancel=exc_type is not None)
 
 

@@ -29,9 +29,7 @@ import itertools
 import json
 import logging
 import re
-import signal
 import sys
-import threading
 import time
 import tomllib
 import traceback
@@ -198,32 +196,6 @@ def read_run(run_dir: str | Path, method: str) -> dict | None:
     return row
 
 
-class _MainThreadSignal:
-    """The ``signal`` module as :mod:`compare.run` sees it, where handlers can be set
-    from the main thread only: elsewhere (Dask runs tasks in worker threads)
-    ``signal.signal`` is a no-op returning the current handler."""
-
-    def __getattr__(self, name):
-        return getattr(signal, name)
-
-    @staticmethod
-    def signal(signum, handler):
-        if threading.current_thread() is threading.main_thread():
-            return signal.signal(signum, handler)
-        return signal.getsignal(signum)
-
-
-def _allow_worker_threads() -> None:
-    """Let ``compare.run.run_method`` run off the main thread (its SIGTERM handler
-    cannot be installed there); a no-op on the main thread."""
-    if threading.current_thread() is threading.main_thread():
-        return
-    import compare.run
-
-    if not isinstance(compare.run.signal, _MainThreadSignal):
-        compare.run.signal = _MainThreadSignal()
-
-
 def run_task(case_text: str, overrides: list[str], method: str, run_dir: str,
              source: str = "<string>") -> dict:
     """One run of a sweep, in a worker: parse, write ``run_dir``, solve, summarise.
@@ -245,27 +217,32 @@ def run_task(case_text: str, overrides: list[str], method: str, run_dir: str,
     from foamfe.case import CaseError, build_mesh, case_to_toml
     from foamfe.output import write_case_toml
 
-    _allow_worker_threads()
     run_dir = Path(run_dir)
     base = {"method": method, "run": run_dir.name}
     error_file = run_dir / method / "error.txt"
+    # an old result is void from here on, even if this run never gets to replace it
+    (run_dir / method / "run.json").unlink(missing_ok=True)
     try:
         case = case_from_text(case_text, overrides, source)
         write_case_toml(run_dir, case_to_toml(case))
         mesh = build_mesh(case)
         from compare.run import run_method
 
-        run_method(case, method, mesh, run_dir, quiet=True)
+        summary = run_method(case, method, mesh, run_dir, quiet=True)
     except CaseError as e:
         return {**base, "status": "rejected", "reason": str(e)}
+    except KeyboardInterrupt:  # before or after the solver loop (run_method handles its own)
+        return {**(read_run(run_dir, method) or base), "status": "interrupted",
+                "reason": "interrupted before the run completed"}
     except Exception as e:
         error_file.parent.mkdir(parents=True, exist_ok=True)
         error_file.write_text(traceback.format_exc())
         row = read_run(run_dir, method) or base
         return {**row, "status": "failed", "reason": f"{type(e).__name__}: {e}"}
     error_file.unlink(missing_ok=True)
-    return read_run(run_dir, method) or {**base, "status": "failed",
-                                         "reason": "no run.json written"}
+    # run.json is absent when set-up was interrupted (run_method writes nothing then)
+    return read_run(run_dir, method) or {**base, **{k: v for k, v in summary.items()
+                                                     if k in COLUMNS}}
 
 
 # ---------------------------------------------------------------- sweep.csv and figure
@@ -345,16 +322,14 @@ class _Progress:
     """Counts for the progress display: logging always, tqdm on a terminal."""
 
     total: int
-    workers: int
     done: int = 0
     failed: int = 0
     bar: object = None
 
-    def update(self, row: dict) -> None:
+    def update(self, row: dict, running: int, queued: int) -> None:
+        """One more run done; ``running`` and ``queued`` are the counts after it."""
         self.done += 1
         self.failed += row.get("status") != FINISHED
-        left = self.total - self.done
-        running = min(self.workers, left)
         what = row.get("status", "?")
         if row.get("status") == FINISHED:
             what += f" ({row.get('steps')} steps, {row.get('newton_iterations')} Newton " \
@@ -364,7 +339,7 @@ class _Progress:
         (log.info if row.get("status") == FINISHED else log.warning)(
             "sweep %d/%d: %s %s %s — %d running, %d queued, %d not finished", self.done,
             self.total, row.get("run"), row.get("method", "").upper(), what, running,
-            left - running, self.failed)
+            queued, self.failed)
         if self.bar is not None:
             self.bar.set_postfix(running=running, failed=self.failed, refresh=False)
             self.bar.update(1)
@@ -384,6 +359,47 @@ def _progress_bar(total: int, quiet: bool):
         return
     with logging_redirect_tqdm(), tqdm(total=total, unit="run", desc="sweep") as bar:
         yield bar
+
+
+def _collect(submit, tasks: list, workers: int, rows: dict, progress: _Progress,
+             save) -> bool:
+    """Run ``tasks`` ((combination, method) pairs) with at most ``workers`` in flight,
+    recording each row (``save()`` after each); returns whether it was interrupted.
+
+    Tasks are handed out one at a time as workers free up, so that on the first Ctrl-C
+    nothing new starts while the running ones stop and record their state (a local
+    worker gets the SIGINT inside its run); a second Ctrl-C abandons them.
+    """
+    queue, running, interrupted = list(reversed(tasks)), {}, False
+
+    def fill():
+        while queue and len(running) < workers and not interrupted:
+            combo, method = item = queue.pop()
+            running[submit(combo, method)] = item
+
+    fill()
+    while running:
+        try:
+            done, _ = cf.wait(running, return_when=cf.FIRST_COMPLETED)
+            for fut in done:
+                combo, method = running.pop(fut)
+                fill()
+                try:
+                    row = fut.result()
+                except Exception as e:  # the worker itself died or the cluster failed
+                    row = {"method": method, "status": "failed", "run": combo.name,
+                           "reason": f"{type(e).__name__}: {e}"}
+                row.update(dict(combo.values))
+                rows[combo.name, method] = row
+                save()
+                progress.update(row, len(running), len(queue))
+        except KeyboardInterrupt:
+            if interrupted:
+                raise
+            interrupted = True
+            log.warning("sweep: interrupted; waiting for the %d running runs to stop "
+                        "(Ctrl-C again to abandon them)", len(running))
+    return interrupted
 
 
 def run_sweep(case_path: str | Path, vary: dict[str, list[str]],
@@ -472,23 +488,19 @@ def run_sweep(case_path: str | Path, vary: dict[str, list[str]],
     if pending:
         with open_executor(workers, scheduler, tasks=len(pending)) as ex:
             log.info("sweep: %s executor, %d workers", ex.kind, ex.workers)
-            progress = _Progress(len(pending), ex.workers)
-            futures = {ex.submit(run_task, base_text, combo.overrides, method,
-                                 str(out / combo.name), source): (combo, method)
-                       for combo, method in pending}
+            progress = _Progress(len(pending))
+
+            def submit(combo: Combination, method: str) -> cf.Future:
+                return ex.submit(run_task, base_text, combo.overrides, method,
+                                 str(out / combo.name), source)
             with _progress_bar(len(pending), quiet) as bar:
                 progress.bar = bar
-                for fut in cf.as_completed(futures):
-                    combo, method = futures[fut]
-                    try:
-                        row = fut.result()
-                    except Exception as e:  # the worker itself died or the cluster failed
-                        row = {"method": method, "status": "failed", "run": combo.name,
-                               "reason": f"{type(e).__name__}: {e}"}
-                    row.update(dict(combo.values))
-                    rows[combo.name, method] = row
-                    write_sweep_csv(csv_path, ordered(), keys)
-                    progress.update(row)
+                interrupted = _collect(submit, pending, ex.workers, rows, progress,
+                                       lambda: write_sweep_csv(csv_path, ordered(), keys))
+        if interrupted:
+            log.warning("sweep interrupted: %d of %d runs recorded in %s; run the same sweep "
+                        "again to resume", progress.done, len(pending), csv_path)
+            raise KeyboardInterrupt
     result = ordered()
     not_finished = sum(r.get("status") != FINISHED for r in result)
     log.info("sweep: %d runs in %.1f s, %d finished, %d not finished; %s", len(pending),

@@ -264,3 +264,39 @@ def test_scheduler_without_dask_or_server_is_an_executor_error(monkeypatch):
     monkeypatch.setitem(sys.modules, "distributed", None)  # not installed
     with pytest.raises(ExecutorError, match="not installed"):
         open_executor(scheduler="tcp://127.0.0.1:1")
+
+
+def test_ctrl_c_stops_the_sweep_and_a_rerun_resumes_it(tmp_path, caplog):
+    """A real SIGINT to the whole process group (as Ctrl-C on a terminal) once the
+    fast run has finished: exit 130, the slow run recorded as interrupted; running
+    the same sweep again runs only that one."""
+    import signal
+    import subprocess
+    import time
+
+    out = tmp_path / "ctrl_c"
+    vary = ["--vary", "mesh.size=2.5,10", "--vary", "efg.support_factor=2.0"]
+    proc = subprocess.Popen([sys.executable, "-m", "compare", "sweep", str(HOMOGENEOUS), *vary,
+                             "--method", "efg", "--out", str(out), "--workers", "2"],
+                            cwd=ROOT, start_new_session=True, stderr=subprocess.PIPE, text=True)
+    fast = out / "mesh.size=10__efg.support_factor=2.0" / "efg" / "run.json"
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline and proc.poll() is None:
+        if fast.exists() and json.loads(fast.read_text())["status"] == "finished":
+            break
+        time.sleep(0.05)
+    os.killpg(proc.pid, signal.SIGINT)
+    err = proc.communicate(timeout=120)[1]
+    assert proc.returncode == 130, err
+    table = {r["mesh.size"]: r for r in read_csv(out / "sweep.csv")}
+    assert table["10"]["status"] == "finished"
+    assert table["2.5"]["status"] == "interrupted" and "SIGINT" in table["2.5"]["reason"], err
+    assert "Traceback" not in err
+    stamp = fast.stat().st_mtime_ns
+
+    caplog.set_level(logging.INFO, logger="compare.sweep")
+    rows = run_sweep(HOMOGENEOUS, parse_vary(vary[1::2]), methods=["efg"], out=out,
+                     workers=2, quiet=True)
+    assert "1 already finished, 0 rejected, 1 to run" in caplog.text
+    assert [r["status"] for r in rows] == ["finished", "finished"]
+    assert fast.stat().st_mtime_ns == stamp
