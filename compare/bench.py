@@ -1,0 +1,208 @@
+"""``python -m compare bench [--quick] [--out DIR]``: throughput, scaling, work-precision,
+peer comparison with FElupe and load stepping.
+
+Writes DIR/bench.json (all numbers; the headline keys at the top level),
+DIR/BENCHMARKS.md (tables) and DIR/*.png (figures). Default DIR: results/bench.
+Parts (see each module): material and EFG set-up throughput; the split of one Newton
+iteration and its scaling with the DOFs (:mod:`compare.bench_timing`); EFG/FEM wall
+time per case and load stepping (:mod:`compare.bench_runs`); work-precision
+(:mod:`compare.bench_precision`); FElupe (:mod:`compare.bench_felupe`).
+Timings are wall-clock on a shared machine: compare ratios within one run; the load
+average is recorded.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import platform
+import time
+from pathlib import Path
+
+import numpy as np
+
+from .bench_common import loadavg, quiet_logs
+
+log = logging.getLogger(__name__)
+
+#: what each mode runs (quick: within 10 minutes on a loaded 2-core machine)
+PLANS = {
+    "quick": dict(
+        material_points=100_000, efg_shape_mesh=(20, 40),
+        scaling={"fem": [3000, 8000, 25000], "efg": [2000, 6000, 25000]},
+        cases={"uniaxial_compression": [],
+               "indentation": ["mesh.size=10", "obstacle.0.displacement=[0.0, -0.75]"]},
+        precision={
+            "lame": dict(meshes=[["mesh.divisions=[4, 1]"], ["mesh.divisions=[8, 2]"],
+                                 ["mesh.divisions=[16, 4]"]], variants=None),
+            "homogeneous": dict(meshes=[["mesh.divisions=[2, 4]"], ["mesh.divisions=[3, 6]"]],
+                                variants=["FEM", "EFG quadratic s=1.5", "EFG linear s=2.0"]),
+            "indentation": dict(meshes=[["mesh.size=20", "obstacle.0.displacement=[0.0, -0.75]"],
+                                        ["mesh.size=10", "obstacle.0.displacement=[0.0, -0.75]"]],
+                                variants=["FEM", "EFG quadratic s=1.5"],
+                                reference=["mesh.size=2.5", "obstacle.0.displacement=[0.0, -0.75]"]),
+        },
+        felupe=[25000],
+        stepping={"uniaxial_compression": ["mesh.size=5"],
+                  "indentation": ["mesh.size=10", "obstacle.0.displacement=[0.0, -0.75]"]},
+        fine_steps=200),
+    "full": dict(
+        material_points=100_000, efg_shape_mesh=(40, 80),
+        scaling={"fem": [6000, 12000, 25000, 50000, 100000], "efg": [3000, 6000, 12000, 25000, 50000]},
+        cases={"uniaxial_compression": [], "cone_slice": [], "indentation": []},
+        precision={
+            "lame": dict(meshes=[[f"mesh.divisions=[{4 * k}, {k}]"] for k in (1, 2, 4, 8, 16)],
+                         variants=None),
+            "homogeneous": dict(meshes=[["mesh.divisions=[2, 4]"], ["mesh.divisions=[3, 6]"],
+                                        ["mesh.divisions=[6, 12]"]], variants=None),
+            "indentation": dict(meshes=[["mesh.size=10"], ["mesh.size=5"], ["mesh.size=2.5"]],
+                                variants=["FEM", "EFG quadratic s=1.5", "EFG quadratic s=2.0",
+                                          "EFG linear s=2.0"],
+                                reference=["mesh.size=1.25"]),
+        },
+        felupe=[25000, 100000],
+        stepping={"uniaxial_compression": [], "indentation": []},
+        fine_steps=1000),
+    # tiny: for the smoke test of the whole pipeline (seconds, not a measurement)
+    "smoke": dict(
+        material_points=2000, efg_shape_mesh=(3, 6),
+        scaling={"fem": [300, 600], "efg": [300]},
+        cases={"uniaxial_compression": ["mesh.size=12.5", "loading.steps=3",
+                                        "obstacle.0.displacement=[0.0, -1.0]"]},
+        precision={"lame": dict(meshes=[["mesh.divisions=[2, 1]"], ["mesh.divisions=[4, 1]"]],
+                                variants=["FEM", "EFG quadratic s=2.0"])},
+        felupe=[300],
+        stepping={"uniaxial_compression": ["mesh.size=12.5", "obstacle.0.displacement=[0.0, -1.0]"]},
+        fine_steps=10),
+}
+
+
+# ------------------------------------------------------------------------------ parts
+def part_throughput(plan: dict) -> dict:
+    """Material update with tangent (elastic, plastic) and EFG shape-function set-up."""
+    from efg.bench import setup_report
+    from foamfe.geometry import cylinder
+    from foamfe.material.bench import throughput
+
+    n = plan["material_points"]
+    out = {"material_points": n,
+           "material_points_per_s_elastic": throughput(n, plastic=False),
+           "material_points_per_s_plastic": throughput(n, plastic=True)}
+    nr, nz = plan["efg_shape_mesh"]
+    rep = setup_report(cylinder(25.0, 50.0, nr, nz), repeat=2)
+    out["efg_shape"] = {k: v for k, v in rep.items() if isinstance(v, (int, float))}
+    out["efg_shape_points_per_s"] = rep["points_per_second"]
+    log.info("  material %.3g (elastic) / %.3g (plastic) points/s; EFG set-up %.3g points/s",
+             out["material_points_per_s_elastic"], out["material_points_per_s_plastic"],
+             out["efg_shape_points_per_s"])
+    return out
+
+
+def part_scaling(plan: dict) -> dict:
+    from .bench_timing import scaling
+    return scaling(plan["scaling"])
+
+
+def part_cases(plan: dict) -> dict:
+    from .bench_runs import case_ratios
+    return case_ratios(plan["cases"])
+
+
+def part_precision(plan: dict) -> dict:
+    from .bench_precision import study
+    return {name: study(name, p["meshes"], p.get("variants"), p.get("reference"))
+            for name, p in plan["precision"].items()}
+
+
+def part_felupe(plan: dict) -> dict:
+    from .bench_felupe import compare_peer, patch_test
+    out = compare_peer(plan["felupe"])
+    out["patch_test"] = patch_test()
+    return out
+
+
+def part_stepping(plan: dict) -> dict:
+    from .bench_runs import load_stepping
+    return load_stepping(plan["stepping"], plan["fine_steps"])
+
+
+PARTS = [("throughput", part_throughput), ("scaling", part_scaling), ("cases", part_cases),
+         ("precision", part_precision), ("felupe", part_felupe), ("stepping", part_stepping)]
+
+
+# ---------------------------------------------------------------------------- summary
+def headline(res: dict) -> dict:
+    """The top-level numbers of bench.json (NaN where a part did not run)."""
+    nan = float("nan")
+    thr, sc, cases = res.get("throughput", {}), res.get("scaling", {}), res.get("cases", {})
+    fe, st = res.get("felupe", {}), res.get("stepping", {})
+    fem_rows = sc.get("fem", {}).get("rows", [])
+    split = max(fem_rows, key=lambda r: r["dofs"]) if fem_rows else {}
+    big = max(fe.get("sizes", []), key=lambda r: r["dofs"]) if fe.get("sizes") else {}
+    ind = cases.get("indentation", {})
+    sti = st.get("indentation", {})
+    return {
+        "fem_speedup_vs_felupe": big.get("speedup", nan),
+        "fem_iteration_speedup_vs_felupe": big.get("iteration_speedup", nan),
+        "fem_overhead_to_solve": split.get("fem_overhead_to_solve", nan),
+        "efg_to_fem_time": ind.get("efg_to_fem_time", nan),
+        "adaptive_steps": sti.get("adaptive_steps", nan),
+        "adaptive_error_vs_fine": sti.get("adaptive_error_vs_fine", nan),
+        "material_points_per_s_elastic": thr.get("material_points_per_s_elastic", nan),
+        "material_points_per_s_plastic": thr.get("material_points_per_s_plastic", nan),
+        "efg_shape_points_per_s": thr.get("efg_shape_points_per_s", nan),
+    }
+
+
+def _jsonable(obj):
+    if isinstance(obj, dict):
+        return {str(k): _jsonable(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_jsonable(v) for v in obj]
+    if isinstance(obj, (np.floating, float)):
+        return None if not np.isfinite(obj) else float(obj)
+    if isinstance(obj, (np.integer,)):
+        return int(obj)
+    if isinstance(obj, np.bool_):
+        return bool(obj)
+    return obj
+
+
+def main(quick: bool = False, out: Path | None = None, parts: list[str] | None = None,
+         mode: str | None = None) -> int:
+    """Run the benchmark parts, write bench.json, BENCHMARKS.md and figures; exit 0.
+
+    ``mode`` (quick | full | smoke) overrides ``quick``; ``parts`` selects parts by name.
+    """
+    from .bench_report import write_figures, write_markdown
+
+    out = Path(out or Path("results") / "bench")
+    out.mkdir(parents=True, exist_ok=True)
+    quiet_logs()
+    mode = mode or ("quick" if quick else "full")
+    plan = PLANS[mode]
+    res: dict = {"mode": mode, "command": f"python -m compare bench{' --quick' if quick else ''}"
+                 f" --out {out}", "machine": {"python": platform.python_version(),
+                                              "cpus": __import__("os").cpu_count(),
+                                              "loadavg_start": loadavg()},
+                 "part_seconds": {}}
+    t_all = time.perf_counter()
+    for name, fn in PARTS:
+        if parts and name not in parts:
+            continue
+        log.info("bench: %s", name)
+        t0 = time.perf_counter()
+        try:
+            res[name] = fn(plan)
+        except Exception as err:  # a failing part is reported, the others still run
+            log.exception("bench: part %s failed", name)
+            res[name] = {"error": f"{type(err).__name__}: {err}"}
+        res["part_seconds"][name] = time.perf_counter() - t0
+        res["machine"][f"loadavg_after_{name}"] = loadavg()
+    res["total_seconds"] = time.perf_counter() - t_all
+    res = {**headline(res), **res}
+    (out / "bench.json").write_text(json.dumps(_jsonable(res), indent=1))
+    write_figures(res, out)
+    write_markdown(res, out / "BENCHMARKS.md")
+    log.info("bench: wrote %s (%.0f s)", out / "BENCHMARKS.md", res["total_seconds"])
+    return 0

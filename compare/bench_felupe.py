@@ -1,0 +1,336 @@
+"""Peer comparison with FElupe on one axisymmetric TRI6 Neo-Hookean problem.
+
+Both codes solve the same problem: a cylinder R = 25, H = 50 mm, the bottom face
+clamped (u = 0), the top face clamped to a rigid platen moving u_z = -10 mm in five
+equal increments, u_r = 0 on the axis; the same TRI6 mesh, the same 7-point rule, the
+same Neo-Hookean strain energy
+
+.. math:: W = \\frac{\\mu}{2}\\left(J^{-2/3}\\, \\mathrm{tr}\\,C - 3\\right)
+          + \\frac{K}{2}(J - 1)^2,
+
+and the same relative residual tolerance (residual of the free DOFs over the
+reaction norm of the prescribed ones).
+
+Our solver moves the prescribed DOFs first and evaluates there; on the first increment
+that inverts the top row of cells (a 2 mm platen step against mid-edge nodes left
+behind), so our side runs with adaptive stepping (cutbacks, then growth) and reports
+the steps it took; the curve points are the same five (``outputs = 5``). FElupe's
+first iteration solves the linearised problem with the prescribed increment, which
+moves the interior consistently. FElupe is GPL and used here as a black box
+through its public API only; nothing of it is copied.
+
+FElupe's axisymmetric fields order the components (axial, radial), so its mesh is ours
+with the coordinates swapped, (Z, R), and the cells reordered to stay counter-clockwise.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+
+import numpy as np
+
+from foamfe.material.base import MaterialState, MaterialUpdate
+
+log = logging.getLogger(__name__)
+
+_IDENTITY_F = np.array([1.0, 0.0, 0.0, 1.0, 1.0])
+_ROW = np.array([0, 0, 1, 1, 2])   # (RR, RZ, ZR, ZZ, TT) -> 3x3 row
+_COL = np.array([0, 1, 0, 1, 2])   # -> 3x3 column
+
+
+class NeoHooke:
+    """Compressible Neo-Hookean solid in the axisymmetric 5-component form.
+
+    .. math:: P = \\mu J^{-2/3}\\left(F - \\tfrac{I_1}{3} F^{-T}\\right)
+              + K (J - 1) J F^{-T}, \\qquad I_1 = F:F,
+
+    .. math:: \\mathbb{A} = \\frac{\\partial P}{\\partial F}
+              = c\\left(\\mathbb{I} - \\tfrac23 g\\otimes f + \\tfrac{I_1}{3} H\\right)
+              - \\tfrac23 c\\,(f - \\tfrac{I_1}{3} g)\\otimes g
+              + K(2J^2 - J)\\, g\\otimes g - K(J^2 - J)\\, H,
+
+    with c = mu J^(-2/3), f = F and g = F^-T as 5-vectors, and
+    H_ab = g_(k_b J_a) g_(i_a L_b) for a = (i_a, J_a), b = (k_b, L_b) — the
+    derivative of F^-T. Implements :class:`foamfe.material.base.Material`.
+    """
+
+    elastic_only = True
+
+    def __init__(self, mu: float, bulk: float) -> None:
+        if not (mu > 0 and bulk > 0):
+            raise ValueError(f"NeoHooke: mu and bulk must be > 0, got {mu}, {bulk}")
+        self.mu, self.bulk = float(mu), float(bulk)
+
+    def initial_state(self, n: int) -> MaterialState:
+        return MaterialState(F=np.tile(_IDENTITY_F, (n, 1)),
+                             be=np.tile([1.0, 0.0, 1.0, 1.0], (n, 1)), eps_v_p=np.zeros(n),
+                             tau=np.zeros((n, 4)), rho_rel=np.ones(n))
+
+    def youngs_modulus(self, rho_rel: np.ndarray) -> np.ndarray:
+        """Small-strain E = 9 K mu / (3 K + mu), the same at every density."""
+        E = 9.0 * self.bulk * self.mu / (3.0 * self.bulk + self.mu)
+        return np.full(np.shape(rho_rel), E)
+
+    @staticmethod
+    def _inverse_transpose(F: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(g, J): the 5 components of F^-T and J = det F (block 2x2 plus hoop)."""
+        a, b, c, d, t = F.T
+        det2 = a * d - b * c
+        g = np.column_stack([d / det2, -c / det2, -b / det2, a / det2, 1.0 / t])
+        return g, det2 * t
+
+    def update(self, F: np.ndarray, state: MaterialState, tangent: bool = True) -> MaterialUpdate:
+        """P, A = dP/dF and the (trivial) new state at F; no history."""
+        F = np.asarray(F, dtype=float)
+        n = len(F)
+        g, J = self._inverse_transpose(F)
+        failed = ~(J > 0)
+        Js = np.where(failed, 1.0, J)
+        I1 = np.einsum("pa,pa->p", F, F)
+        c = self.mu * Js ** (-2.0 / 3.0)
+        kv = self.bulk * (Js - 1.0) * Js
+        P = c[:, None] * (F - I1[:, None] / 3.0 * g) + kv[:, None] * g
+        A = None
+        if tangent:
+            G = np.zeros((n, 3, 3))
+            G[:, _ROW, _COL] = g
+            # H[a, b] = G[k_b, J_a] * G[i_a, L_b]
+            H = G[:, _ROW[None, :], _COL[:, None]] * G[:, _ROW[:, None], _COL[None, :]]
+            gf = g[:, :, None] * F[:, None, :]
+            fg = (F - I1[:, None] / 3.0 * g)[:, :, None] * g[:, None, :]
+            gg = g[:, :, None] * g[:, None, :]
+            A = (c[:, None, None] * (np.eye(5) - 2.0 / 3.0 * gf + I1[:, None, None] / 3.0 * H)
+                 - 2.0 / 3.0 * c[:, None, None] * fg
+                 + (self.bulk * (2.0 * Js ** 2 - Js))[:, None, None] * gg
+                 - kv[:, None, None] * H)
+        # Kirchhoff stress tau = P F^T in (rr, rz, zz, tt) for the p, q fields
+        tau = np.column_stack([P[:, 0] * F[:, 0] + P[:, 1] * F[:, 1],
+                               P[:, 0] * F[:, 2] + P[:, 1] * F[:, 3],
+                               P[:, 2] * F[:, 2] + P[:, 3] * F[:, 3], P[:, 4] * F[:, 4]])
+        be = np.column_stack([F[:, 0] ** 2 + F[:, 1] ** 2, F[:, 0] * F[:, 2] + F[:, 1] * F[:, 3],
+                              F[:, 2] ** 2 + F[:, 3] ** 2, F[:, 4] ** 2])
+        new = MaterialState(F=F.copy(), be=be, eps_v_p=np.zeros(n), tau=tau, rho_rel=np.ones(n))
+        return MaterialUpdate(P=P, A=A, state=new, failed=failed, plastic=np.zeros(n, bool))
+
+
+# ----------------------------------------------------------------------------- our side
+PROBLEM = dict(radius=25.0, height=50.0, move=10.0, increments=5, mu=1.0, bulk=5.0)
+
+
+def _case_text(nr: int, nz: int, tol: float, linear_solver: str) -> str:
+    p = PROBLEM
+    return f"""
+[case]
+name = "felupe_peer"
+description = "Neo-Hookean cylinder compressed between clamped platens (peer comparison)"
+[geometry]
+kind = "cylinder"
+radius = {p['radius']}
+height = {p['height']}
+[mesh]
+divisions = [{nr}, {nz}]
+[material]
+model = "hencky"
+[[boundary]]
+where = "axis"
+ur = 0.0
+[[boundary]]
+where = "bottom"
+ur = 0.0
+uz = 0.0
+[[boundary]]
+where = "top"
+ur = 0.0
+uz = {-p['move']}
+[loading]
+steps = {p['increments']}
+adaptive = true
+outputs = {p['increments']}
+[solver]
+tol = {tol}
+max_iter = 30
+linear_solver = "{linear_solver}"
+"""
+
+
+def run_ours(nr: int, nz: int, tol: float = 1e-6, linear_solver: str = "pardiso") -> dict:
+    """Our FEM on the peer problem: times, iterations and the force-displacement curve."""
+    from foamfe.case import build_mesh, parse_case
+    from foamfe.fem import fem_discretization
+    from foamfe.problem import build_problem, solver_settings
+    from foamfe.solver import Solver
+
+    t0 = time.perf_counter()
+    case = parse_case(_case_text(nr, nz, tol, linear_solver))
+    mesh = build_mesh(case)
+    disc = fem_discretization(mesh)
+    problem = build_problem(case, disc, NeoHooke(PROBLEM["mu"], PROBLEM["bulk"]))
+    solver = Solver(problem, solver_settings(case))
+    t1 = time.perf_counter()
+    status, reason = solver.run()
+    t2 = time.perf_counter()
+    if status != "finished":
+        raise RuntimeError(f"our FEM stopped on the peer problem: {reason}")
+    its = solver.total_iterations
+    curve = [r for r in solver.history if r.output]   # the five curve points
+    return {"code": "foamfe", "linear_solver": solver.linear.kind, "dofs": disc.ndofs,
+            "setup": t1 - t0, "solve": t2 - t1, "total": t2 - t0, "iterations": its,
+            "per_iteration": (t2 - t1) / its, "steps": solver.step,
+            "displacement": [r.displacement for r in curve], "force": [r.force for r in curve],
+            "iterations_per_step": [r.iterations for r in solver.history]}
+
+
+# --------------------------------------------------------------------------- FElupe side
+def run_felupe(nr: int, nz: int, tol: float = 1e-6, linear_solver: str = "pardiso") -> dict:
+    """FElupe (black box) on the same mesh, rule, material, loads and tolerance."""
+    import felupe as fem
+    from scipy.sparse.linalg import spsolve
+
+    from foamfe.geometry import cylinder
+
+    if linear_solver == "pardiso":
+        import pypardiso
+        solve = pypardiso.spsolve
+    elif linear_solver == "superlu":
+        solve = spsolve
+    else:
+        raise ValueError(f"run_felupe: linear_solver must be pardiso or superlu, not {linear_solver!r}")
+    p = PROBLEM
+    t0 = time.perf_counter()
+    m6 = cylinder(p["radius"], p["height"], nr, nz)
+    points = np.ascontiguousarray(m6.nodes[:, ::-1])           # (Z, R): axial, radial
+    cells = np.ascontiguousarray(m6.cells[:, [0, 2, 1, 5, 4, 3]])  # counter-clockwise again
+    mesh = fem.Mesh(points, cells, "triangle6")
+    region = fem.RegionQuadraticTriangle(mesh, quadrature=fem.TriangleQuadrature(order=5))
+    field = fem.FieldContainer([fem.FieldAxisymmetric(region, dim=2)])
+    H = p["height"]
+    bounds = {
+        "bottom": fem.Boundary(field[0], fx=0.0),
+        "top_r": fem.Boundary(field[0], fx=H, skip=(1, 0)),
+        "top_z": fem.Boundary(field[0], fx=H, skip=(0, 1)),
+        "axis": fem.Boundary(field[0], fy=0.0, skip=(1, 0)),
+    }
+    dof0, dof1 = fem.dof.partition(field, bounds)
+    solid = fem.SolidBody(fem.NeoHooke(mu=p["mu"], bulk=p["bulk"]), field)
+    top = np.flatnonzero(np.isclose(points[:, 0], H))
+    t1 = time.perf_counter()
+    disp, force, its = [], [], []
+    for k in range(1, p["increments"] + 1):
+        bounds["top_z"].value = -p["move"] * k / p["increments"]
+        ext0 = fem.dof.apply(field, bounds, dof0)
+        res = fem.newtonraphson(items=[solid], x0=field, dof1=dof1, dof0=dof0, ext0=ext0,
+                                solver=solve, tol=tol, verbose=0, maxiter=30)
+        if not res.success:
+            raise RuntimeError(f"FElupe did not converge at increment {k}")
+        its.append(int(res.iterations))
+        f = np.asarray(res.fun).reshape(-1, 2)
+        disp.append(p["move"] * k / p["increments"])
+        force.append(float(-f[top, 0].sum()))   # reaction on the platen, + in compression
+    t2 = time.perf_counter()
+    n = sum(its)
+    return {"code": "felupe", "linear_solver": linear_solver, "dofs": int(field[0].values.size),
+            "setup": t1 - t0, "solve": t2 - t1, "total": t2 - t0, "iterations": n,
+            "per_iteration": (t2 - t1) / n, "steps": len(its), "displacement": disp,
+            "force": force,
+            "iterations_per_step": its}
+
+
+def compare_peer(dofs_list: list[int], tol: float = 1e-6,
+                 solvers=("pardiso", "superlu")) -> dict:
+    """Both codes with both linear solvers at each DOF count.
+
+    Returns
+    -------
+    dict: rows (one per code, solver and size), and per size the speed-ups of our FEM
+    over FElupe, each with its fastest linear solver (total time and time per Newton
+    iteration), and the largest relative difference of the reaction-force curves.
+    """
+    from .bench_common import cylinder_divisions
+
+    rows, sizes = [], []
+    for dofs in dofs_list:
+        nr, nz = cylinder_divisions(dofs)
+        here = []
+        for solver in solvers:
+            for run in (run_ours, run_felupe):
+                r = run(nr, nz, tol, solver)
+                log.info("  %-7s %-8s %6d DOFs: total %.2f s (setup %.2f), %d iterations, "
+                         "%.3f s/iteration, final force %.4g N", r["code"], solver, r["dofs"],
+                         r["total"], r["setup"], r["iterations"], r["per_iteration"],
+                         r["force"][-1])
+                here.append(r)
+        rows += here
+        ours = min((r for r in here if r["code"] == "foamfe"), key=lambda r: r["total"])
+        peer = min((r for r in here if r["code"] == "felupe"), key=lambda r: r["total"])
+        fo, fp = np.array(ours["force"]), np.array(peer["force"])
+        sizes.append({"dofs": ours["dofs"], "ours": ours["linear_solver"],
+                      "felupe": peer["linear_solver"],
+                      "speedup": peer["total"] / ours["total"],
+                      "iteration_speedup": peer["per_iteration"] / ours["per_iteration"],
+                      "solve_speedup": peer["solve"] / ours["solve"],
+                      "force_difference": float(np.max(np.abs(fo - fp)) / np.max(np.abs(fp)))})
+    return {"rows": rows, "sizes": sizes, "problem": dict(PROBLEM), "tol": tol}
+
+
+# ------------------------------------------------------------------------ patch test
+def uniaxial_exact(move: float) -> float:
+    """Exact reaction of homogeneous uniaxial stress of the peer cylinder (N, over 2 pi):
+    lateral stretch from P_RR = P_TT = 0 at lambda_z = 1 - move / H, F = -P_ZZ pi R^2."""
+    from scipy.optimize import brentq
+
+    p = PROBLEM
+    mat, lz = NeoHooke(p["mu"], p["bulk"]), 1.0 - move / p["height"]
+    P = lambda lr: mat.update(np.array([[lr, 0.0, 0.0, lz, lr]]), None, False).P[0]  # noqa: E731
+    lr = brentq(lambda x: P(x)[0], 0.5, 2.0, xtol=1e-15)
+    return float(-P(lr)[3] * np.pi * p["radius"] ** 2)
+
+
+def patch_test(nr: int = 5, nz: int = 10, move: float = 0.01, tol: float = 1e-9) -> dict:
+    """Homogeneous uniaxial stress (frictionless platens: bottom u_z = 0, top u_z = -move,
+    axis u_r = 0) with both codes on the same TRI6 mesh, against the exact force; and
+    FElupe with linear triangles for contrast. A TRI6 discretization must reproduce a
+    homogeneous state to round-off."""
+    import felupe as fem
+    from foamfe.case import build_mesh, parse_case
+    from foamfe.fem import fem_discretization
+    from foamfe.geometry import cylinder
+    from foamfe.problem import build_problem, solver_settings
+    from foamfe.solver import Solver
+
+    p = PROBLEM
+    exact = uniaxial_exact(move)
+    text = _case_text(nr, nz, tol, "superlu").replace("ur = 0.0\nuz = 0.0", "uz = 0.0")
+    text = text.replace(f"ur = 0.0\nuz = {-p['move']}", f"uz = {-move}")
+    case = parse_case(text)
+    solver = Solver(build_problem(case, fem_discretization(build_mesh(case)),
+                                  NeoHooke(p["mu"], p["bulk"])), solver_settings(case))
+    solver.run()
+    out = {"exact": exact, "foamfe_tri6": solver.history[-1].force / exact - 1.0}
+    m6 = cylinder(p["radius"], p["height"], nr, nz)
+    H = p["height"]
+    for label, quadratic in (("felupe_tri6", True), ("felupe_tri3", False)):
+        if quadratic:
+            mesh = fem.Mesh(np.ascontiguousarray(m6.nodes[:, ::-1]),
+                            np.ascontiguousarray(m6.cells[:, [0, 2, 1, 5, 4, 3]]), "triangle6")
+            region = fem.RegionQuadraticTriangle(mesh, quadrature=fem.TriangleQuadrature(order=5))
+        else:
+            pts = m6.nodes[: m6.nvertices, ::-1]
+            mesh = fem.Mesh(np.ascontiguousarray(pts),
+                            np.ascontiguousarray(m6.cells[:, [0, 2, 1]]), "triangle")
+            region = fem.RegionTriangle(mesh)
+        field = fem.FieldContainer([fem.FieldAxisymmetric(region, dim=2)])
+        bounds = {"bottom": fem.Boundary(field[0], fx=0.0, skip=(0, 1)),
+                  "top": fem.Boundary(field[0], fx=H, skip=(0, 1), value=-move),
+                  "axis": fem.Boundary(field[0], fy=0.0, skip=(1, 0))}
+        dof0, dof1 = fem.dof.partition(field, bounds)
+        ext0 = fem.dof.apply(field, bounds, dof0)
+        solid = fem.SolidBody(fem.NeoHooke(mu=p["mu"], bulk=p["bulk"]), field)
+        res = fem.newtonraphson(items=[solid], x0=field, dof1=dof1, dof0=dof0, ext0=ext0,
+                                tol=tol, verbose=0)
+        f = np.asarray(res.fun).reshape(-1, 2)
+        top = np.isclose(mesh.points[:, 0], H)
+        out[label] = float(-f[top, 0].sum() / exact - 1.0)
+    log.info("  patch test (relative force error): ours TRI6 %.1e, FElupe TRI6 %.1e, "
+             "FElupe TRI3 %.1e", out["foamfe_tri6"], out["felupe_tri6"], out["felupe_tri3"])
+    return out

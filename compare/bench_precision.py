@@ -1,0 +1,158 @@
+"""Work-precision: error against wall time over mesh refinements, FEM and EFG variants.
+
+Problems and references:
+
+- Lamé tube (``verify/lame_tube``, plane strain, internal pressure p): the linear
+  elastic solution :math:`u_r = (1+\\nu)/E\\,[(1-2\\nu) C_1 R + C_2/R]`,
+  :math:`C_1 = p a^2/(b^2-a^2)`, :math:`C_2 = p a^2 b^2/(b^2-a^2)`; the pressure is
+  lowered to 1e-6 MPa so that the finite-strain Hencky solution differs from it by
+  ~5e-7 relative (measured: the L2 error of FEM keeps its rate down to there; at the
+  case's 1e-4 MPa it floors at 5e-5). Error: relative L2 norm of the
+  displacement over the volume points,
+  :math:`\\|u_h - u\\|_{L^2} / \\|u\\|_{L^2}` (dV = 2 pi R dA), and the same for the
+  displacement gradient (an energy-like norm).
+- Homogeneous compression (``verify/homogeneous_compression``): the semi-analytic
+  uniaxial-stress force (:func:`compare.metrics.analytic_force`); error: the largest
+  force difference over the converged steps relative to the largest reference force.
+- Indentation: no closed form; the reference is the finest FEM run made here (named
+  in the results). Error: relative difference of the final punch force.
+"""
+
+from __future__ import annotations
+
+import logging
+
+import numpy as np
+
+from .bench_common import load
+from .bench_runs import run_solver
+
+log = logging.getLogger(__name__)
+
+#: (label, method, overrides) of the discretizations compared
+VARIANTS = {
+    "FEM": ("fem", []),
+    "EFG quadratic s=1.5": ("efg", ["efg.basis=\"quadratic\"", "efg.support_factor=1.5"]),
+    "EFG quadratic s=2.0": ("efg", ["efg.basis=\"quadratic\"", "efg.support_factor=2.0"]),
+    "EFG linear s=1.5": ("efg", ["efg.basis=\"linear\"", "efg.support_factor=1.5"]),
+    "EFG linear s=2.0": ("efg", ["efg.basis=\"linear\"", "efg.support_factor=2.0"]),
+}
+
+
+def lame_solution(case, R: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(u_r, du_r/dR, u_r/R) of the plane-strain Lamé tube of ``case`` at radii R."""
+    from foamfe.case import build_material
+
+    g = case.geometry
+    a, b = g.inner_radius, g.outer_radius
+    p = next(bc.pressure for bc in case.boundary if bc.where == "inner")
+    mat = build_material(case)
+    E = float(mat.youngs_modulus(np.array([case.material.rho_rel]))[0])
+    nu = case.material.nu
+    C1, C2 = p * a * a / (b * b - a * a), p * a * a * b * b / (b * b - a * a)
+    A, B = (1 + nu) / E * (1 - 2 * nu) * C1, (1 + nu) / E * C2
+    return A * R + B / R, A - B / R ** 2, A + B / R ** 2
+
+
+def lame_errors(run: dict) -> dict:
+    """Relative L2 errors of u and of grad u of a finished Lamé run against the exact one."""
+    solver = run["solver"]
+    case = solver.case
+    pts = solver.problem.disc.volume
+    u = solver.u
+    w = pts.weight
+    ur, dur, hoop = lame_solution(case, pts.R)
+    uh = solver.volume.apply(u) - np.array([1.0, 0.0, 0.0, 1.0, 1.0])   # grad u (5 comps)
+    loc = solver.volume.local(u)                     # (n, 2k) local DOFs
+    uh_r = np.einsum("pk,pk->p", pts.N, loc[:, 0::2])
+    uh_z = np.einsum("pk,pk->p", pts.N, loc[:, 1::2])
+    eu = np.sqrt(np.sum(w * ((uh_r - ur) ** 2 + uh_z ** 2)) / np.sum(w * ur ** 2))
+    g = np.zeros_like(uh)
+    g[:, 0], g[:, 4] = dur, hoop
+    eg = np.sqrt(np.sum(w[:, None] * (uh - g) ** 2) / np.sum(w[:, None] * g ** 2))
+    return {"error_L2": float(eu), "error_H1": float(eg)}
+
+
+def _variants(names: list[str] | None):
+    return {k: v for k, v in VARIANTS.items() if names is None or k in names}
+
+
+def study(problem: str, meshes: list[list[str]], variants: list[str] | None = None,
+          reference: list[str] | None = None) -> dict:
+    """Error and wall time of each variant on each mesh of ``problem``.
+
+    ``problem`` is ``lame``, ``homogeneous`` or ``indentation``; ``meshes`` are
+    override lists (one per refinement); ``reference`` (indentation) the overrides of
+    the reference FEM run.
+    """
+    name = {"lame": "verify/lame_tube", "homogeneous": "verify/homogeneous_compression",
+            "indentation": "indentation"}[problem]
+    base = {"lame": ["boundary.2.pressure=1e-6", "solver.tol=1e-8"],
+            "homogeneous": ["solver.tol=1e-10"], "indentation": []}[problem]
+    ref_force, ref_info = None, None
+    if problem == "indentation":
+        r = run_solver(load(name, base + (reference or [])), "fem")
+        ref_force = r["final_force"]
+        ref_info = {"overrides": reference, "dofs": r["dofs"], "final_force": ref_force,
+                    "wall": r["wall"], "status": r["status"]}
+    rows = []
+    for label, (method, extra) in _variants(variants).items():
+        for mesh in meshes:
+            case = load(name, base + mesh + extra)
+            try:
+                r = run_solver(case, method)
+            except Exception as err:  # an unstable EFG set-up is a result, not a crash
+                log.warning("  %s %s: %s", label, mesh, err)
+                rows.append({"variant": label, "mesh": mesh, "status": "failed",
+                             "reason": str(err), "error": float("nan"), "wall": float("nan")})
+                continue
+            r["solver"].case = case
+            row = {"variant": label, "mesh": mesh, "dofs": r["dofs"], "wall": r["wall"],
+                   "solve": r["solve"], "steps": r["steps"], "iterations": r["iterations"],
+                   "status": r["status"], "reason": r["reason"]}
+            if r["status"] != "finished":
+                row["error"] = float("nan")
+            elif problem == "lame":
+                row.update(lame_errors(r))
+                row["error"] = row["error_L2"]
+            elif problem == "homogeneous":
+                from .metrics import analytic_force
+                f = np.array(r["force"])
+                fa = analytic_force(case, np.array(r["displacement"]))
+                row["error"] = float(np.max(np.abs(f - fa)) / np.max(np.abs(fa)))
+            else:
+                row["error"] = float(abs(r["final_force"] - ref_force) / abs(ref_force))
+            rows.append(row)
+            log.info("  %-20s %6d DOFs: error %.3e, %.2f s", label, row["dofs"], row["error"],
+                     row["wall"])
+    return {"problem": problem, "case": name, "rows": rows, "reference": ref_info}
+
+
+def plot_study(result: dict, path) -> None:
+    """Log-log figure: error against wall time, one line per variant."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6, 4.2))
+    drawn = False
+    for label in dict.fromkeys(r["variant"] for r in result["rows"]):
+        rs = [r for r in result["rows"] if r["variant"] == label
+              and np.isfinite(r["error"]) and r["error"] > 0]
+        if rs:
+            drawn = True
+            ax.loglog([r["wall"] for r in rs], [r["error"] for r in rs], "o-", label=label)
+    ax.set_xlabel("wall time (s, set-up + solve)")
+    ylabel = {"lame": "relative L2 error of u", "homogeneous": "max relative force error",
+              "indentation": "relative error of the final force"}[result["problem"]]
+    ax.set_ylabel(ylabel)
+    title = result["case"]
+    if result.get("reference"):
+        title += f" (reference: FEM {result['reference']['dofs']} DOFs)"
+    ax.set_title(title, fontsize=9)
+    ax.grid(True, which="both", alpha=0.3)
+    if drawn:
+        ax.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)

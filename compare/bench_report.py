@@ -1,0 +1,230 @@
+"""BENCHMARKS.md and the figures of ``python -m compare bench`` from its result dict."""
+
+from __future__ import annotations
+
+import logging
+from pathlib import Path
+
+import numpy as np
+
+log = logging.getLogger(__name__)
+
+PIECES = ("kinematics", "material", "contact", "constraints", "assembly", "gather", "linear")
+
+
+def _f(x, fmt=".3g") -> str:
+    if x is None or (isinstance(x, float) and not np.isfinite(x)):
+        return "—"
+    return format(x, fmt) if isinstance(x, (int, float)) else str(x)
+
+
+def write_figures(res: dict, out: Path) -> list[Path]:
+    """scaling.png, split.png, wp_<problem>.png, felupe.png (those with data)."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from .bench_precision import plot_study
+
+    paths = []
+    sc = res.get("scaling", {})
+    if sc and "error" not in sc:
+        fig, ax = plt.subplots(figsize=(6, 4.2))
+        for method, part in sc.items():
+            rows = part["rows"]
+            x = [r["dofs"] for r in rows]
+            for key, style in (("iteration", "o-"), ("linear", "s--"), ("assembly", "^:")):
+                k = part["exponent"].get(key, float("nan"))
+                ax.loglog(x, [r[key] for r in rows], style,
+                          label=f"{method.upper()} {key} (~DOFs^{k:.2f})")
+        ax.set_xlabel("DOFs")
+        ax.set_ylabel("seconds per Newton iteration")
+        ax.grid(True, which="both", alpha=0.3)
+        ax.legend(fontsize=7)
+        fig.tight_layout()
+        paths.append(out / "scaling.png")
+        fig.savefig(paths[-1], dpi=120)
+        plt.close(fig)
+
+        fig, ax = plt.subplots(figsize=(6, 3.2))
+        labels, left = [], None
+        rows = [max(p["rows"], key=lambda r: r["dofs"]) for p in sc.values()]
+        labels = [f"{r['method'].upper()} {r['dofs']} DOFs" for r in rows]
+        left = np.zeros(len(rows))
+        for piece in PIECES:
+            v = np.array([r[piece] for r in rows])
+            ax.barh(labels, v, left=left, label=piece)
+            left += v
+        ax.set_xscale("log") if left.max() / max(left.min(), 1e-12) > 20 else None
+        ax.set_xlabel("seconds (one Newton iteration)")
+        ax.legend(fontsize=7, ncol=4)
+        fig.tight_layout()
+        paths.append(out / "split.png")
+        fig.savefig(paths[-1], dpi=120)
+        plt.close(fig)
+
+    for name, study in res.get("precision", {}).items():
+        if isinstance(study, dict) and "rows" in study:
+            paths.append(out / f"wp_{name}.png")
+            plot_study(study, paths[-1])
+
+    fe = res.get("felupe", {})
+    if fe.get("rows"):
+        fig, ax = plt.subplots(figsize=(6, 4.2))
+        for r in fe["rows"]:
+            ax.plot(r["displacement"], r["force"], "o-" if r["code"] == "foamfe" else "x--",
+                    label=f"{r['code']} {r['linear_solver']} {r['dofs']} DOFs")
+        ax.set_xlabel("platen displacement (mm)")
+        ax.set_ylabel("reaction force (N, over 2π)")
+        ax.grid(True, alpha=0.3)
+        ax.legend(fontsize=7)
+        fig.tight_layout()
+        paths.append(out / "felupe.png")
+        fig.savefig(paths[-1], dpi=120)
+        plt.close(fig)
+    return paths
+
+
+def _table(header: list[str], rows: list[list]) -> list[str]:
+    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    lines += ["| " + " | ".join(_f(c) for c in row) + " |" for row in rows]
+    return lines + [""]
+
+
+def write_markdown(res: dict, path: Path) -> Path:
+    """The benchmark report as Markdown tables (numbers as measured in this run)."""
+    L = [f"# Benchmarks ({res['mode']})", "",
+         f"Produced by `{res['command']}` in {res.get('total_seconds', 0):.0f} s on "
+         f"{res['machine']['cpus']} cores, Python {res['machine']['python']}. The machine was "
+         f"shared: load average at start {res['machine']['loadavg_start']} "
+         "(1, 5, 15 min), and after each part as listed in bench.json. Wall-clock "
+         "timings: compare ratios within this run, not absolute numbers across runs.", "",
+         "## Headline numbers", ""]
+    keys = ["fem_speedup_vs_felupe", "fem_iteration_speedup_vs_felupe", "fem_overhead_to_solve",
+            "efg_to_fem_time", "adaptive_steps", "adaptive_error_vs_fine",
+            "material_points_per_s_elastic", "material_points_per_s_plastic",
+            "efg_shape_points_per_s"]
+    L += _table(["key", "value"], [[k, res.get(k)] for k in keys])
+
+    thr = res.get("throughput", {})
+    if "material_points" in thr:
+        L += ["## 1. Throughput", "",
+              f"Material update with consistent tangent, {thr['material_points']} points "
+              "(goals 1e6 elastic, 2e5 plastic points/s); EFG shape-function set-up "
+              f"(supports, neighbour search, MLS at volume and boundary points, checks; "
+              f"{thr['efg_shape'].get('dofs')} DOFs, {thr['efg_shape'].get('points')} points; "
+              "goal 2e5 points/s).", ""]
+        L += _table(["quantity", "points/s"],
+                    [["material, all elastic", thr["material_points_per_s_elastic"]],
+                     ["material, all plastic", thr["material_points_per_s_plastic"]],
+                     ["EFG set-up (wall)", thr["efg_shape_points_per_s"]],
+                     ["EFG set-up (CPU)", thr["efg_shape"]["points"] / thr["efg_shape"]["cpu_seconds"]]])
+
+    sc = res.get("scaling", {})
+    if sc and "error" not in sc:
+        L += ["## 2. One Newton iteration: where the time goes", "",
+              "Uniaxial case (cylinder R 25, H 50, top plate) compressed homogeneously to 3 % "
+              "(every point plastic, the plate in contact); each piece timed alone, best of 2. "
+              "`linear` is the numeric factorization + solve of the free block (pardiso's "
+              "symbolic analysis, done once per pattern, is `first solve`). "
+              "fem_overhead_to_solve = (material + assembly) / linear.", ""]
+        rows = []
+        for method, part in sc.items():
+            for r in part["rows"]:
+                rows.append([method.upper(), r["dofs"], r["nnz"]] + [r[p] for p in PIECES]
+                            + [r["linear_first"], r["iteration"], r["fem_overhead_to_solve"],
+                               r["setup"]])
+        L += _table(["method", "DOFs", "nnz"] + list(PIECES) +
+                    ["first solve", "iteration", "(mat+asm)/lin", "set-up s"], rows)
+        L += ["Fitted exponent k of time ~ DOFs^k:", ""]
+        L += _table(["method", "iteration", "material", "assembly", "linear"],
+                    [[m.upper()] + [p["exponent"].get(k) for k in
+                                    ("iteration", "material", "assembly", "linear")]
+                     for m, p in sc.items()])
+        L += ["![scaling](scaling.png) ![split](split.png)", ""]
+
+    cases = res.get("cases", {})
+    if cases and "error" not in cases:
+        L += ["## 3. EFG/FEM wall time per presentation case", "",
+              "Whole runs in memory (set-up + solve, no field output), the case's own "
+              "adaptive stepping; overrides as listed.", ""]
+        rows = []
+        for name, c in cases.items():
+            rows.append([name, " ".join(c["overrides"]) or "(defaults)", c["fem"]["dofs"],
+                         f"{c['fem']['status']} ({c['fem']['steps']} st, {c['fem']['iterations']} it)",
+                         c["fem"]["wall"],
+                         f"{c['efg']['status']} ({c['efg']['steps']} st, {c['efg']['iterations']} it)",
+                         c["efg"]["wall"], c["efg_to_fem_time"], c["force_difference"]])
+        L += _table(["case", "overrides", "DOFs", "FEM", "FEM s", "EFG", "EFG s", "EFG/FEM",
+                     "final force diff"], rows)
+        stopped = [(n, m, c[m]["reason"]) for n, c in cases.items() for m in ("fem", "efg")
+                   if c[m]["status"] != "finished"]
+        for n, m, why in stopped:
+            L += [f"- **{n} {m.upper()} stopped**: {why}"]
+        L += [""] if stopped else []
+
+    prec = res.get("precision", {})
+    if prec:
+        L += ["## 4. Work–precision", ""]
+        for name, st in prec.items():
+            if "rows" not in st:
+                L += [f"- {name}: failed: {st.get('error')}", ""]
+                continue
+            ref = st.get("reference")
+            L += [f"### {st['case']}", ""]
+            if ref:
+                L += [f"Reference: FEM with {' '.join(ref['overrides'])} ({ref['dofs']} DOFs, "
+                      f"{ref['status']}, final force {_f(ref['final_force'], '.6g')} N) — the "
+                      "finest FEM run afforded here, not an exact solution.", ""]
+            L += _table(["variant", "mesh", "DOFs", "status", "error", "wall s", "iterations"],
+                        [[r["variant"], " ".join(r["mesh"]), r.get("dofs"), r["status"],
+                          r["error"], r["wall"], r.get("iterations")] for r in st["rows"]])
+            L += [f"![work-precision](wp_{name}.png)", ""]
+
+    fe = res.get("felupe", {})
+    if fe.get("rows"):
+        p = fe["problem"]
+        L += ["## 5. Peer comparison with FElupe", "",
+              f"Neo-Hookean cylinder R {p['radius']}, H {p['height']} (mu {p['mu']}, K "
+              f"{p['bulk']} MPa), clamped bottom, top platen clamped and moved {p['move']} mm in "
+              f"{p['increments']} increments, axis u_r = 0; same TRI6 mesh, same 7-point rule, "
+              f"relative tolerance {fe['tol']:g} in both. FElupe used as a black box. Our solver "
+              "moves the prescribed DOFs before the first iteration, which inverts the top cells "
+              "on a 2 mm increment, so it runs with adaptive cutbacks (steps column) and lands "
+              "on the same five curve points; FElupe's first iteration is a linearised solve "
+              "with the prescribed increment.", ""]
+        L += _table(["code", "linear solver", "DOFs", "steps", "iterations", "set-up s",
+                     "solve s", "total s", "s / iteration", "final force N"],
+                    [[r["code"], r["linear_solver"], r["dofs"], r["steps"], r["iterations"],
+                      r["setup"], r["solve"], r["total"], r["per_iteration"], r["force"][-1]]
+                     for r in fe["rows"]])
+        L += _table(["DOFs", "ours (fastest)", "FElupe (fastest)", "total speed-up",
+                     "per-iteration speed-up", "solve-phase speed-up", "max force-curve diff"],
+                    [[s["dofs"], s["ours"], s["felupe"], s["speedup"], s["iteration_speedup"],
+                      s["solve_speedup"], s["force_difference"]] for s in fe["sizes"]])
+        pt = fe.get("patch_test")
+        if pt:
+            L += ["Homogeneous patch test (frictionless platens, 0.01 mm, relative error of "
+                  "the reaction against the exact uniaxial-stress force "
+                  f"{_f(pt['exact'], '.10g')} N): ours TRI6 {_f(pt['foamfe_tri6'], '.1e')}, "
+                  f"FElupe TRI6 {_f(pt['felupe_tri6'], '.1e')}, FElupe TRI3 "
+                  f"{_f(pt['felupe_tri3'], '.1e')}. FElupe's axisymmetric quadratic triangle "
+                  "does not reproduce the homogeneous state here (its TRI3 and its "
+                  "plane-strain TRI6 do), which accounts for the force-curve difference above.",
+                  "", "![felupe](felupe.png)", ""]
+
+    st = res.get("stepping", {})
+    if st and "error" not in st:
+        L += ["## 6. Load stepping: adaptive against fixed fine steps (FEM)", ""]
+        L += _table(["case", "overrides", "adaptive steps", "iterations", "wall s", "fixed steps",
+                     "iterations", "wall s", "final force diff"],
+                    [[n, " ".join(s["overrides"]) or "(defaults)", s["adaptive_steps"],
+                      s["adaptive_iterations"], s["adaptive_wall"], s["fine_steps"],
+                      s["fine_iterations"], s["fine_wall"], s["adaptive_error_vs_fine"]]
+                     for n, s in st.items()])
+    errors = [(k, v["error"]) for k, v in res.items() if isinstance(v, dict) and "error" in v
+              and isinstance(v["error"], str)]
+    if errors:
+        L += ["## Parts that failed", ""] + [f"- {k}: {e}" for k, e in errors] + [""]
+    path.write_text("\n".join(L) + "\n", encoding="utf-8")
+    return path

@@ -1,0 +1,91 @@
+"""Whole solver runs for the benchmarks: wall time, steps, iterations, final force.
+
+Runs are made in memory (no fields, no checkpoints) with the same objects as
+:func:`compare.run.run_method`, so the EFG/FEM ratios compare the solvers alone.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+
+import numpy as np
+
+from .bench_common import load
+from .bench_timing import build_solver
+
+log = logging.getLogger(__name__)
+
+
+def run_solver(case, method: str) -> dict:
+    """Run ``case`` with ``method``; set-up and solve wall times, steps, iterations, curve.
+
+    Returns
+    -------
+    dict: method, status, reason, dofs, setup, solve, wall (= setup + solve), steps,
+    iterations, t, displacement, force (per converged step), final_force, solver.
+    """
+    solver, setup = build_solver(case, method)
+    t0 = time.perf_counter()
+    status, reason = solver.run()
+    solve = time.perf_counter() - t0
+    h = solver.history
+    out = {"method": method, "status": status, "reason": reason, "dofs": solver.ndofs,
+           "setup": setup, "solve": solve, "wall": setup + solve, "steps": solver.step,
+           "iterations": solver.total_iterations, "t": [r.t for r in h],
+           "displacement": [r.displacement for r in h], "force": [r.force for r in h],
+           "final_force": h[-1].force if h and status == "finished" else float("nan"),
+           "solver": solver}
+    log.info("  %s %-22s %6d DOFs: %s, %d steps, %d iterations, %.2f s (set-up %.2f s), "
+             "final force %.5g N", method.upper(), case.case.name, out["dofs"], status,
+             out["steps"], out["iterations"], out["wall"], setup, out["final_force"])
+    return out
+
+
+def strip(run: dict) -> dict:
+    """A run without the solver object and the per-step arrays (for bench.json)."""
+    return {k: v for k, v in run.items()
+            if k not in ("solver", "t", "displacement", "force")}
+
+
+def case_ratios(cases: dict[str, list[str]], efg_overrides: list[str] | None = None) -> dict:
+    """EFG/FEM wall-time ratio per case: ``cases`` maps a case name to its overrides."""
+    out = {}
+    for name, overrides in cases.items():
+        case = load(name, overrides)
+        fem = run_solver(case, "fem")
+        efg = run_solver(load(name, overrides + list(efg_overrides or [])), "efg")
+        out[name] = {"overrides": overrides, "fem": strip(fem), "efg": strip(efg),
+                     "efg_to_fem_time": efg["wall"] / fem["wall"],
+                     "efg_to_fem_solve": efg["solve"] / fem["solve"],
+                     "force_difference": abs(efg["final_force"] - fem["final_force"])
+                     / abs(fem["final_force"])}
+        log.info("  %s: EFG/FEM wall time %.2f", name, out[name]["efg_to_fem_time"])
+    return out
+
+
+def load_stepping(cases: dict[str, list[str]], fine_steps: int, method: str = "fem") -> dict:
+    """Adaptive stepping (the case's own) against ``fine_steps`` fixed equal steps.
+
+    Returns per case: adaptive_steps, adaptive_iterations, adaptive_wall, fine_steps,
+    fine_wall, adaptive_error_vs_fine = |F_adaptive(1) - F_fine(1)| / |F_fine(1)|.
+    """
+    out = {}
+    for name, overrides in cases.items():
+        adaptive = run_solver(load(name, overrides), method)
+        fine = run_solver(load(name, overrides + [f"loading.steps={fine_steps}",
+                                                  "loading.adaptive=false",
+                                                  f"loading.max_steps={max(2000, fine_steps)}"]),
+                          method)
+        err = abs(adaptive["final_force"] - fine["final_force"]) / abs(fine["final_force"])
+        out[name] = {"method": method, "overrides": overrides,
+                     "adaptive_steps": adaptive["steps"],
+                     "adaptive_iterations": adaptive["iterations"],
+                     "adaptive_wall": adaptive["wall"], "adaptive_force": adaptive["final_force"],
+                     "fine_steps": fine["steps"], "fine_iterations": fine["iterations"],
+                     "fine_wall": fine["wall"], "fine_force": fine["final_force"],
+                     "adaptive_error_vs_fine": float(err),
+                     "adaptive_status": adaptive["status"], "fine_status": fine["status"]}
+        log.info("  %s: adaptive %d steps, fixed %d steps, final-force difference %.2e",
+                 name, adaptive["steps"], fine["steps"], err)
+    return out

@@ -1,0 +1,63 @@
+"""Smoke test of ``python -m compare bench`` and checks of its Neo-Hookean material."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from compare.bench_common import cylinder_divisions, power_fit
+from compare.bench_felupe import NeoHooke, uniaxial_exact
+
+
+def test_neo_hooke_tangent_matches_central_differences():
+    mat = NeoHooke(mu=1.0, bulk=5.0)
+    rng = np.random.default_rng(1)
+    F = np.array([1.0, 0.0, 0.0, 1.0, 1.0]) + 0.2 * rng.standard_normal((50, 5))
+    A = mat.update(F, mat.initial_state(50)).A
+    h = 1e-6
+    for b in range(5):
+        Fp, Fm = F.copy(), F.copy()
+        Fp[:, b] += h
+        Fm[:, b] -= h
+        fd = (mat.update(Fp, None, False).P - mat.update(Fm, None, False).P) / (2 * h)
+        assert np.max(np.abs(fd - A[:, :, b])) <= 1e-6 * np.max(np.abs(A))
+
+
+def test_neo_hooke_stress_free_and_small_strain_modulus():
+    mat = NeoHooke(mu=1.0, bulk=5.0)
+    upd = mat.update(np.array([[1.0, 0.0, 0.0, 1.0, 1.0]]), mat.initial_state(1))
+    assert np.allclose(upd.P, 0.0, atol=1e-14)
+    # uniaxial stress at 1e-6 strain: force / area / strain -> E = 9 K mu / (3 K + mu)
+    E = float(mat.youngs_modulus(np.ones(1))[0])
+    f = uniaxial_exact(50.0 * 1e-6)
+    assert f / (np.pi * 25.0 ** 2) / 1e-6 == pytest.approx(E, rel=1e-5)
+
+
+def test_helpers():
+    nr, nz = cylinder_divisions(26082)
+    assert 2 * (2 * nr + 1) * (2 * nz + 1) == pytest.approx(26082, rel=0.05)
+    k, c = power_fit([1, 10, 100], [3.0, 3.0 * 10 ** 1.5, 3.0 * 100 ** 1.5])
+    assert k == pytest.approx(1.5) and c == pytest.approx(3.0)
+
+
+def test_bench_smoke(tmp_path):
+    pytest.importorskip("felupe")
+    from compare.bench import main
+
+    assert main(out=tmp_path, mode="smoke") == 0
+    res = json.loads((tmp_path / "bench.json").read_text())
+    for key in ("fem_speedup_vs_felupe", "fem_iteration_speedup_vs_felupe",
+                "fem_overhead_to_solve", "efg_to_fem_time", "adaptive_steps",
+                "adaptive_error_vs_fine", "material_points_per_s_elastic",
+                "material_points_per_s_plastic", "efg_shape_points_per_s"):
+        assert key in res
+    assert not any(isinstance(v, dict) and "error" in v for v in res.values())
+    # the patch test: our TRI6 reproduces the homogeneous state to round-off
+    assert abs(res["felupe"]["patch_test"]["foamfe_tri6"]) < 1e-9
+    # FEM on the Lamé tube converges: the error falls under refinement
+    fem = [r for r in res["precision"]["lame"]["rows"] if r["variant"] == "FEM"]
+    assert fem[1]["error"] < fem[0]["error"] / 4
+    text = (tmp_path / "BENCHMARKS.md").read_text()
+    assert "Headline numbers" in text and (tmp_path / "scaling.png").exists()
