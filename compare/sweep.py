@@ -41,8 +41,8 @@ log = logging.getLogger(__name__)
 #: columns of sweep.csv after the varied keys
 COLUMNS = ("method", "status", "reason", "dofs", "steps", "newton_iterations", "wall_time",
            "final_force", "peak_force", "run")
-#: statuses of a row: the run.json ones, plus "failed" (an exception) and "rejected"
-#: (invalid case)
+#: the one status that counts as done. A row's status is a run.json one (finished,
+#: stopped, interrupted), "failed" (an exception) or "rejected" (an invalid case).
 FINISHED = "finished"
 #: keys of which a case may give only one: setting one by --set/--vary drops the other
 EXCLUSIVE = {"mesh.size": "mesh.divisions", "mesh.divisions": "mesh.size"}
