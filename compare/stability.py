@@ -69,7 +69,9 @@ class StabilityConfig:
     @classmethod
     def smoke(cls) -> "StabilityConfig":
         """A tiny configuration (seconds) that exercises every study."""
-        small = ("verify/homogeneous_compression.toml", ("mesh.divisions=[2, 4]",))
+        small = ("verify/homogeneous_compression.toml",
+                 ("mesh.divisions=[2, 4]", "loading.steps=5", "loading.outputs=1",
+                  "obstacle.0.displacement=[0.0, -4.0]"))
         return cls(step_cases=(small,), step_counts=(1, 10), penalty_case=small,
                    penalty_factors=(1e-1, 1.0), support_case=small,
                    support_factors=(1.0, 2.0), bases=("quadratic",),
@@ -77,7 +79,7 @@ class StabilityConfig:
                                                        "material.hardening.s_d=0.0")),
                    extreme_case=(small[0], small[1] + ("loading.max_steps=60",
                                                        "loading.min_step=1e-2")),
-                   extreme_depths=(10.0, 16.0), fuzz_case=small[0], fuzz_points=40,
+                   extreme_depths=(4.0, 16.0), fuzz_case=small[0], fuzz_points=40,
                    fuzz_sizes=(0.1, 1.0), fuzz_substeps=((), (4, 16)))
 
 

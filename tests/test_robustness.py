@@ -245,3 +245,38 @@ def test_signal_guard_defers_inside_a_section():
             os.kill(os.getpid(), signal.SIGINT)
             time.sleep(1.0)
     assert {s: signal.getsignal(s) for s in before} == before  # handlers restored
+
+
+# ----------------------------------------------------------------- stability study
+
+def test_stability_smoke(tmp_path):
+    """The stability command end to end on a tiny configuration: every study produces
+    rows, the report and figures exist, and the recorded numbers check out."""
+    from compare.stability import StabilityConfig, main
+
+    cfg = StabilityConfig.smoke()
+    cfg = type(cfg)(**{**cfg.__dict__, "step_counts": (1,), "penalty_factors": (0.1,),
+                       "extreme_depths": (4.0,), "fuzz_sizes": (1.0,)})
+    assert main(tmp_path, cfg) == 0
+    text = (tmp_path / "STABILITY.md").read_text()
+    for heading in ("Load-step size", "Penalty sensitivity", "support factor", "Plateau",
+                    "Extreme compression", "random large increments"):
+        assert heading in text
+    for fig in ("steps", "penalty", "support", "compression", "material"):
+        assert (tmp_path / f"{fig}.png").stat().st_size > 1000
+    res = json.loads((tmp_path / "stability.json").read_text(),
+                     parse_constant=lambda c: pytest.fail(f"{c} in stability.json"))
+    # one step of 4 mm on a 20 mm foam cylinder does not converge (past the yield limit)
+    assert [r["status"] for r in res["steps"]] == ["stopped", "stopped"]
+    # s = 1 leaves corner points with 3 < 6 neighbours: refused with a message naming them
+    s1, s2 = res["support"]
+    assert not s1["accepted"] and "needs at least 6" in s1["message"]
+    assert s2["accepted"] and s2["status"] == "finished" and s2["force_error"] < 0.01
+    # the plateau: the FEM force follows the semi-analytic one (homogeneous state)
+    fem = next(r for r in res["plateau"] if r["method"] == "fem")
+    assert fem["status"] == "finished" and fem["force_error"] < 1e-3
+    # penalties: the 'auto' reference has zero change by definition, others are measured
+    auto = [r for r in res["penalty"] if r["key"] == "auto"]
+    assert len(auto) == 2 and all(r["change"] == 0.0 for r in auto)
+    assert all(r["status"] == "finished" for r in res["penalty"])
+    assert all(r["points"] == cfg.fuzz_points for r in res["material"])
