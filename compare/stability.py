@@ -46,7 +46,7 @@ class StabilityConfig:
     step_cases: tuple = (("uniaxial_compression.toml", ("mesh.size=5",)),
                          ("cone_slice.toml", ("mesh.size=10",)),
                          ("indentation.toml", ("mesh.size=5",)))
-    step_counts: tuple = (1, 2, 5, 10, 20, 50, 100)
+    step_counts: tuple = (1, 2, 5, 10, 20, 50, 100, 200)
     penalty_case: tuple = ("indentation.toml", ("mesh.size=5",
                                                 "obstacle.0.displacement=[0.0, -5.0]"))
     penalty_factors: tuple = (1e-2, 1e-1, 1.0, 1e1, 1e2)
@@ -544,7 +544,8 @@ def write_report(out: Path, res: dict, figs: dict, cfg: StabilityConfig, wall: f
          f"Produced by `python -m compare stability --out {out}` "
          f"({wall / 60:.1f} min on this machine, shared with other jobs; times are "
          "comparable only within one table). Coarse meshes; the hardening curve is the "
-         "illustrative analytic default of SPEC.md, **not** experimental data.", ""]
+         "illustrative analytic default of SPEC.md, **not** experimental data.", "",
+         f"Code: {_code_version()}.", ""]
 
     L += ["## 1. Load-step size (fixed steps, `adaptive = false`)", "",
           "Step counts tried in ascending order until the first that reaches t = 1; "
@@ -620,6 +621,23 @@ def write_report(out: Path, res: dict, figs: dict, cfg: StabilityConfig, wall: f
     path = out / "STABILITY.md"
     path.write_text("\n".join(L))
     return path
+
+
+def _code_version() -> str:
+    """The git commit of the code and the core files changed since (best effort)."""
+    import subprocess
+
+    try:
+        head = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, text=True,
+                              capture_output=True, timeout=10).stdout.strip()
+        dirty = subprocess.run(["git", "status", "--porcelain", "--", "foamfe", "efg",
+                                "compare"], cwd=ROOT, text=True, capture_output=True,
+                               timeout=10).stdout.split("\n")
+    except (OSError, subprocess.SubprocessError):
+        return "unknown (no git)"
+    changed = [line[3:] for line in dirty if line.startswith(" M") or line.startswith("M")]
+    return f"commit {head or 'unknown'}" + (f", with uncommitted changes in "
+                                            f"{', '.join(changed)}" if changed else "")
 
 
 # ----------------------------------------------------------------- entry point
