@@ -12,7 +12,9 @@ never see which one runs the work.
   OpenBLAS or MKL load), one worker per available core by default;
 - ``scheduler=ADDRESS``: the executor of a ``dask.distributed.Client`` connected to
   that scheduler (the optional extra ``dask``); the workers must be able to import
-  this package. Dask's nanny already starts worker processes with
+  this package and to write where the tasks write (a shared file system for a
+  cluster of several machines). Ctrl-C does not reach Dask workers: the caller
+  stops handing out tasks, and a second Ctrl-C cancels the running ones. Dask's nanny already starts worker processes with
   ``OMP_NUM_THREADS=MKL_NUM_THREADS=OPENBLAS_NUM_THREADS=1``.
 
 Each worker solves with one numeric thread: the parallelism is across runs, and
