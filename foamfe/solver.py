@@ -38,6 +38,8 @@ class SolverSettings:
     easy_iterations: int = 5    # a step that needed at most this many iterations is easy
     tol: float = 1e-6           # residual norm relative to the reaction norm
     max_iter: int = 25
+    stall_iterations: int = 6   # fail when |R| has not halved within this many iterations
+    stall_tol_factor: float = 10.0  # ...unless the best iterate is within this times tol
     line_search: bool = True
     linear_solver: str = "auto"
     max_augmentations: int = 20
@@ -179,11 +181,61 @@ class Solver:
         return self._floor
 
     # --- one Newton solve -----------------------------------------------------------
+    def _line_search(self, u: np.ndarray, du: np.ndarray, t: float, rn: float):
+        """Backtracking on the residual norm along the Newton direction ``du``.
+
+        Armijo condition :math:`|R(u + \\alpha\\,du)| \\le (1 - c\\,\\alpha)\\,|R(u)|`
+        (c = 1e-4), alpha = 1, 1/2, ..., 1/32; a trial that cannot be evaluated
+        (inverted cell, failed return mapping) counts as rejected. If no alpha satisfies
+        it, the trial with the smallest residual is taken even if it is above |R(u)|
+        (near a kink of the residual, e.g. a contact or elastic/plastic status change,
+        Newton often converges after one such step); :meth:`_newton` fails the step
+        when the residual stagnates. Returns (alpha, evaluation at u + alpha du).
+        """
+        free = self.free
+        best = None
+        alpha = 1.0
+        for _ in range(self.LS_TRIALS):
+            try:
+                trial = self._evaluate(u + alpha * du, t)
+            except StepFailed:
+                alpha *= 0.5
+                continue
+            r = np.linalg.norm(trial[0][free])
+            if r <= (1.0 - 1e-4 * alpha) * rn:
+                return alpha, trial
+            if best is None or r < best[0]:
+                best = (r, alpha, trial)
+            alpha *= 0.5
+        if best is None:
+            raise StepFailed("line search: no trial point could be evaluated")
+        return best[1], best[2]
+
+    #: halvings tried by the line search (alpha down to 1/32)
+    LS_TRIALS = 6
+
     def _newton(self, u: np.ndarray, t: float):
+        """Newton's method on the free DOFs at time t from the start value u.
+
+        Converged when :math:`|R_{free}| \\le tol \\cdot ref` (ref: the reaction norm,
+        see :meth:`_evaluate`). Fails (raises StepFailed, so the step is cut back) when
+        the residual is not finite, diverges (1e3 times the first), did not drop below
+        half its best value within ``stall_iterations`` iterations (stagnation: an
+        active set or an elastic/plastic status cycling near a kink of the residual,
+        which a smaller increment resolves), or after ``max_iter`` iterations.
+
+        Relaxed acceptance (stated in the log): a stagnating solve whose best iterate has
+        :math:`|R_{free}| \\le stall\\_tol\\_factor \\cdot tol \\cdot ref` returns that
+        iterate instead of failing. Such a floor does not shrink with the increment (it
+        comes from a cycling status near a kink, seen in the indentation case at
+        2.6e-6 with tol 1e-6), so cutting back cannot remove it. The accepted residual
+        is the last entry of the returned residual list.
+        """
         s = self.settings
         residuals: list[float] = []
         R, K, upd, ref, f_int = self._evaluate(u, t)
         free = self.free
+        best, best_it = np.inf, 0
         for it in range(s.max_iter + 1):
             rn = np.linalg.norm(R[free])
             residuals.append(rn / ref)
@@ -195,30 +247,31 @@ class Solver:
                 break
             if it > 3 and residuals[-1] > 1e3 * residuals[0]:
                 raise StepFailed(f"Newton diverged (|R|/ref = {residuals[-1]:.3g})")
+            if residuals[-1] < 0.5 * best:
+                best, best_it = residuals[-1], it
+            if residuals[-1] <= min(residuals):
+                kept = (u, upd, f_int, residuals[-1])
+            if it - best_it >= s.stall_iterations:
+                if kept[3] <= s.stall_tol_factor * s.tol:
+                    log.info("    Newton stagnated; accepting the best iterate, |R|/ref = "
+                             "%.3g <= %g tol (stall_tol_factor)", kept[3], s.stall_tol_factor)
+                    residuals.append(kept[3])
+                    return kept[0], kept[1], kept[2], it, residuals
+                raise StepFailed(f"Newton stagnated at |R|/ref = {residuals[-1]:.3g} "
+                                 f"(best {best:.3g}, tol {s.tol:g}) after {it} iterations")
             Kff = self._free_part(K)
             try:
                 du = np.zeros_like(u)
                 du[free] = -self.linear.solve(Kff, R[free])
             except np.linalg.LinAlgError as err:
                 raise StepFailed(f"linear solve failed: {err}") from None
-            alpha = 1.0
-            for _ in range(5 if s.line_search else 1):
-                try:
-                    trial = self._evaluate(u + alpha * du, t)
-                except StepFailed:
-                    if not s.line_search:
-                        raise
-                    alpha *= 0.5
-                    continue
-                if not s.line_search or np.linalg.norm(trial[0][free]) < (1 - 1e-4 * alpha) * rn \
-                        or alpha < 0.1:
-                    break
-                alpha *= 0.5
+            if s.line_search:
+                alpha, trial = self._line_search(u, du, t, rn)
             else:
-                raise StepFailed("line search found no admissible point")
+                alpha, trial = 1.0, self._evaluate(u + du, t)
             u = u + alpha * du
             R, K, upd, ref, f_int = trial
-            log.debug("    it %2d  |R|/ref %.3e  alpha %.2f", it + 1, rn / ref, alpha)
+            log.debug("    it %2d  |R|/ref %.3e  alpha %.3f", it + 1, rn / ref, alpha)
         raise StepFailed(f"Newton did not converge in {s.max_iter} iterations "
                          f"(|R|/ref = {residuals[-1]:.3g}, tol {s.tol:g})")
 
