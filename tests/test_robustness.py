@@ -88,13 +88,15 @@ def check_consistent(d: Path, status: str) -> tuple[dict, np.ndarray]:
 
 # ----------------------------------------------------------------- divergence
 
+MIN_STEP = 2e-2  # few cutbacks: the test stays short
+
 def test_divergence_stops_after_cutback_with_partial_results(tmp_path):
     """25 mm on a 20 mm cylinder: the densifying foam stiffens without bound, so the
     increments are cut back to min_step and the run stops; exit 1, partial results."""
     out = tmp_path / "div"
     r = subprocess.run(compare_cmd("run", str(CASE), "--out", str(out),
                                    sets=["obstacle.0.displacement=[0.0, -25.0]",
-                                         "loading.min_step=1e-2"]),
+                                         f"loading.min_step={MIN_STEP}"]),
                        cwd=ROOT, capture_output=True, text=True, timeout=600)
     assert r.returncode == 1, r.stderr
     assert "Traceback" not in r.stderr
@@ -103,7 +105,7 @@ def test_divergence_stops_after_cutback_with_partial_results(tmp_path):
         m = re.match(r"step (\d+) at t = (\S+) \(dt = (\S+)\) failed: (.+)", summary["reason"])
         assert m, summary["reason"]
         assert int(m[1]) == summary["steps"] + 1
-        assert float(m[3]) * 0.5 < 1e-2 <= float(m[3])  # cut back down to min_step
+        assert float(m[3]) * 0.5 < MIN_STEP <= float(m[3])  # cut back down to min_step
         t_fail = float(m[2])
         assert t_fail < 1.0 and (len(rows) == 0 or t_fail > rows[-1, 0])
     assert (out / "report.md").exists()  # the figures/report of a stopped run
