@@ -40,7 +40,7 @@ PLANS = {
             "indentation": dict(meshes=[["mesh.size=20", "obstacle.0.displacement=[0.0, -0.75]"],
                                         ["mesh.size=10", "obstacle.0.displacement=[0.0, -0.75]"]],
                                 variants=["FEM", "EFG quadratic s=1.5"],
-                                reference=["mesh.size=2.5", "obstacle.0.displacement=[0.0, -0.75]"]),
+                                reference=["mesh.size=5", "obstacle.0.displacement=[0.0, -0.75]"]),
         },
         felupe=[25000],
         stepping={"uniaxial_compression": ["mesh.size=5"],

@@ -88,7 +88,9 @@ def study(problem: str, meshes: list[list[str]], variants: list[str] | None = No
     name = {"lame": "verify/lame_tube", "homogeneous": "verify/homogeneous_compression",
             "indentation": "indentation"}[problem]
     base = {"lame": ["boundary.2.pressure=1e-6", "solver.tol=1e-8"],
-            "homogeneous": ["solver.tol=1e-10"], "indentation": []}[problem]
+            # tight gap tolerance: the plate's penetration (<= tol_gap) shifts the curve
+            "homogeneous": ["solver.tol=1e-10", "contact.tol_gap=1e-6"],
+            "indentation": []}[problem]
     ref_force, ref_info = None, None
     if problem == "indentation":
         r = run_solver(load(name, base + (reference or [])), "fem")
@@ -121,10 +123,23 @@ def study(problem: str, meshes: list[list[str]], variants: list[str] | None = No
                 fa = analytic_force(case, np.array(r["displacement"]))
                 row["error"] = float(np.max(np.abs(f - fa)) / np.max(np.abs(fa)))
             else:
-                row["error"] = float(abs(r["final_force"] - ref_force) / abs(ref_force))
+                row["final_force"] = r["final_force"]
+                row["error"] = float("nan")   # set below, once the reference is known
             rows.append(row)
             log.info("  %-20s %6d DOFs: error %.3e, %.2f s", label, row["dofs"], row["error"],
                      row["wall"])
+    if problem == "indentation":
+        if not np.isfinite(ref_force or np.nan):
+            # the reference run stopped: fall back to the finest finished FEM run here
+            fem = [r for r in rows if r["variant"] == "FEM" and r["status"] == "finished"]
+            if fem:
+                best = max(fem, key=lambda r: r["dofs"])
+                ref_force = best["final_force"]
+                ref_info["fallback"] = {"mesh": best["mesh"], "dofs": best["dofs"],
+                                        "final_force": ref_force}
+        for r in rows:
+            if r["status"] == "finished" and np.isfinite(ref_force or np.nan):
+                r["error"] = float(abs(r["final_force"] - ref_force) / abs(ref_force))
     return {"problem": problem, "case": name, "rows": rows, "reference": ref_info}
 
 

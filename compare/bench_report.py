@@ -176,6 +176,13 @@ def write_markdown(res: dict, path: Path) -> Path:
                 L += [f"Reference: FEM with {' '.join(ref['overrides'])} ({ref['dofs']} DOFs, "
                       f"{ref['status']}, final force {_f(ref['final_force'], '.6g')} N) — the "
                       "finest FEM run afforded here, not an exact solution.", ""]
+                if ref.get("fallback"):
+                    fb = ref["fallback"]
+                    L += [f"The reference run stopped ({ref['status']}), so the errors are "
+                          f"against the finest finished FEM run of the table instead "
+                          f"({' '.join(fb['mesh'])}, {fb['dofs']} DOFs, "
+                          f"{_f(fb['final_force'], '.6g')} N); its own error is 0 by "
+                          "construction.", ""]
             L += _table(["variant", "mesh", "DOFs", "status", "error", "wall s", "iterations"],
                         [[r["variant"], " ".join(r["mesh"]), r.get("dofs"), r["status"],
                           r["error"], r["wall"], r.get("iterations")] for r in st["rows"]])
@@ -217,11 +224,17 @@ def write_markdown(res: dict, path: Path) -> Path:
     if st and "error" not in st:
         L += ["## 6. Load stepping: adaptive against fixed fine steps (FEM)", ""]
         L += _table(["case", "overrides", "adaptive steps", "iterations", "wall s", "fixed steps",
-                     "iterations", "wall s", "final force diff"],
+                     "iterations", "wall s", "force diff", "at t"],
                     [[n, " ".join(s["overrides"]) or "(defaults)", s["adaptive_steps"],
                       s["adaptive_iterations"], s["adaptive_wall"], s["fine_steps"],
-                      s["fine_iterations"], s["fine_wall"], s["adaptive_error_vs_fine"]]
+                      s["fine_iterations"], s["fine_wall"], s["adaptive_error_vs_fine"],
+                      s["compared_at_t"]]
                      for n, s in st.items()])
+        for n, s in st.items():
+            for which in ("adaptive", "fine"):
+                if s[f"{which}_status"] != "finished":
+                    L += [f"- **{n} {which} run stopped**: {s[f'{which}_reason']}"]
+        L += [""]
     errors = [(k, v["error"]) for k, v in res.items() if isinstance(v, dict) and "error" in v
               and isinstance(v["error"], str)]
     if errors:

@@ -65,7 +65,11 @@ def case_ratios(cases: dict[str, list[str]], efg_overrides: list[str] | None = N
 
 
 def load_stepping(cases: dict[str, list[str]], fine_steps: int, method: str = "fem") -> dict:
-    """Adaptive stepping (the case's own) against ``fine_steps`` fixed equal steps.
+    """Adaptive stepping (the case's own) against a run of ``fine_steps`` equal steps.
+
+    The fine run has fixed equal steps (no cutback). If it stops early, both runs are
+    compared at the last time both reached (``compared_at_t``; the adaptive steps land
+    on the output times k/outputs).
 
     Returns per case: adaptive_steps, adaptive_iterations, adaptive_wall, fine_steps,
     fine_wall, adaptive_error_vs_fine = |F_adaptive(1) - F_fine(1)| / |F_fine(1)|.
@@ -77,15 +81,23 @@ def load_stepping(cases: dict[str, list[str]], fine_steps: int, method: str = "f
                                                   "loading.adaptive=false",
                                                   f"loading.max_steps={max(2000, fine_steps)}"]),
                           method)
-        err = abs(adaptive["final_force"] - fine["final_force"]) / abs(fine["final_force"])
+        ta, tf = np.array(adaptive["t"]), np.array(fine["t"])
+        common = [t for t in ta if np.any(np.abs(tf - t) < 1e-9)]
+        t_cmp = max(common) if common else float("nan")
+        err = float("nan")
+        if common:
+            fa = adaptive["force"][int(np.argmin(np.abs(ta - t_cmp)))]
+            ff = fine["force"][int(np.argmin(np.abs(tf - t_cmp)))]
+            err = abs(fa - ff) / abs(ff)
         out[name] = {"method": method, "overrides": overrides,
                      "adaptive_steps": adaptive["steps"],
                      "adaptive_iterations": adaptive["iterations"],
                      "adaptive_wall": adaptive["wall"], "adaptive_force": adaptive["final_force"],
                      "fine_steps": fine["steps"], "fine_iterations": fine["iterations"],
                      "fine_wall": fine["wall"], "fine_force": fine["final_force"],
-                     "adaptive_error_vs_fine": float(err),
-                     "adaptive_status": adaptive["status"], "fine_status": fine["status"]}
-        log.info("  %s: adaptive %d steps, fixed %d steps, final-force difference %.2e",
-                 name, adaptive["steps"], fine["steps"], err)
+                     "adaptive_error_vs_fine": float(err), "compared_at_t": t_cmp,
+                     "adaptive_status": adaptive["status"], "fine_status": fine["status"],
+                     "adaptive_reason": adaptive["reason"], "fine_reason": fine["reason"]}
+        log.info("  %s: adaptive %d steps, fixed %d steps, force difference %.2e at t = %.3g",
+                 name, adaptive["steps"], fine["steps"], err, t_cmp)
     return out
