@@ -39,11 +39,15 @@ def build_solver(case, method: str):
     from foamfe.problem import build_problem, solver_settings
     from foamfe.solver import Solver
 
-    from .run import build_discretization
-
     t0 = time.perf_counter()
     mesh = build_mesh(case)
-    disc = build_discretization(case, mesh, method)
+    if method == "fem":
+        from foamfe.fem import fem_discretization
+        disc = fem_discretization(mesh)
+    else:  # as compare.run.build_discretization, with the case's basis and support
+        from efg import efg_discretization
+        disc = efg_discretization(mesh, basis=case.efg.basis,
+                                  support_factor=case.efg.support_factor)
     solver = Solver(build_problem(case, disc, build_material(case)), solver_settings(case))
     return solver, time.perf_counter() - t0
 
