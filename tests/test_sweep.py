@@ -181,18 +181,35 @@ def test_resume_runs_only_the_missing_combinations(local_sweep, tmp_path, caplog
 
 def test_failures_and_rejections_stay_local(tmp_path):
     out = tmp_path / "bad"
-    vary = {"mesh.size": ["10", "-1"], "efg.support_factor": ["0.5", "2.0"]}
+    vary = {"mesh.size": ["10", "-1"], "efg.support_factor": ["0.5", "2.0"],
+            "solver.max_iter": ["1", "25"]}
     rows = run_sweep(HOMOGENEOUS, vary, methods=["efg"], out=out, workers=2, quiet=True)
-    table = {(r["mesh.size"], r["efg.support_factor"]): r for r in read_csv(out / "sweep.csv")}
-    assert len(rows) == len(table) == 4
-    assert table["10", "2.0"]["status"] == "finished"
-    failed = table["10", "0.5"]
-    assert failed["status"] == "failed" and failed["reason"].startswith("EFGStabilityError")
-    assert "Traceback" in (out / failed["run"] / "efg" / "error.txt").read_text()
-    for factor in ("0.5", "2.0"):
-        r = table["-1", factor]
-        assert r["status"] == "rejected" and "mesh.size" in r["reason"]
-        assert not (out / r["run"]).exists()
+    table = {tuple(r[k] for k in vary): r for r in read_csv(out / "sweep.csv")}
+    assert len(rows) == len(table) == 8
+    assert table["10", "2.0", "25"]["status"] == "finished"
+    stopped = table["10", "2.0", "1"]  # Newton cannot converge in one iteration
+    assert stopped["status"] == "stopped" and "Newton" in stopped["reason"]
+    for it in ("1", "25"):
+        # an unstable EFG support is invalid input, found by the worker
+        unstable = table["10", "0.5", it]
+        assert unstable["status"] == "rejected" and "efg.support_factor" in unstable["reason"]
+        for factor in ("0.5", "2.0"):  # found before any run
+            r = table["-1", factor, it]
+            assert r["status"] == "rejected" and "mesh.size" in r["reason"]
+            assert not (out / r["run"]).exists()
+
+
+def test_a_failing_run_records_its_exception(monkeypatch, tmp_path):
+    import foamfe.case
+    from compare.sweep import run_task
+
+    def broken(case):
+        raise RuntimeError("mesher broke")
+    monkeypatch.setattr(foamfe.case, "build_mesh", broken)
+    row = run_task(HOMOGENEOUS.read_text(), ["mesh.size=10"], "efg", str(tmp_path / "r"))
+    assert row["status"] == "failed" and row["reason"] == "RuntimeError: mesher broke"
+    assert "Traceback" in (tmp_path / "r" / "efg" / "error.txt").read_text()
+    assert (tmp_path / "r" / "case.toml").is_file()
 
 
 def test_dask_local_cluster_gives_the_same_table(local_sweep, tmp_path):
