@@ -37,8 +37,15 @@ def build_discretization(case, mesh, method: str):
     if method == "fem":
         from foamfe.fem import fem_discretization
         return fem_discretization(mesh)
-    from efg import efg_discretization
-    return efg_discretization(mesh, basis=case.efg.basis, support_factor=case.efg.support_factor)
+    from efg import EFGStabilityError, efg_discretization
+    from foamfe.case import CaseError
+    try:
+        return efg_discretization(mesh, basis=case.efg.basis,
+                                  support_factor=case.efg.support_factor,
+                                  integration=case.efg.integration)
+    except EFGStabilityError as err:  # invalid input: exit 2 with the diagnosis
+        raise CaseError(case.source, "efg.support_factor", str(err),
+                        "a support that covers every integration point") from None
 
 
 class _Terminated(Exception):

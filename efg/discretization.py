@@ -20,6 +20,7 @@ from foamfe.quadrature import edge_points, volume_points
 
 from .mls import BASES, exponents, mls_shape
 from .support import NodeSearch, group_rows, support_radii
+from .vci import vci_test_gradients
 from .weights import weight_function
 
 log = logging.getLogger(__name__)
@@ -204,7 +205,7 @@ def _check(label: str, points: np.ndarray, count: np.ndarray, cond: np.ndarray,
 
 def efg_discretization(mesh: Mesh6, basis: str = "quadratic", support_factor: float = 1.5,
                        weight: str = "quartic", max_condition: float = 1e12,
-                       return_info: bool = False
+                       return_info: bool = False, integration: str = "gauss"
                        ) -> Discretization | tuple[Discretization, EFGInfo]:
     """Element-Free Galerkin discretization on the nodes and cells of a TRI6 mesh.
 
@@ -216,6 +217,8 @@ def efg_discretization(mesh: Mesh6, basis: str = "quadratic", support_factor: fl
     weight : "quartic" (default) or "cubic" spline.
     max_condition : largest accepted 1-norm condition number of the scaled A(x).
     return_info : also return an :class:`EFGInfo` with counts and condition numbers.
+    integration : "gauss" (plain 7-point rule) or "vci" (the same points with
+        variationally consistent test gradients, :mod:`efg.vci`: passes the patch test).
 
     Returns
     -------
@@ -228,6 +231,8 @@ def efg_discretization(mesh: Mesh6, basis: str = "quadratic", support_factor: fl
         When a volume, boundary or nodal evaluation point has fewer than m neighbours
         or cond(A) > max_condition; the message names the point and the fix.
     """
+    if integration not in ("gauss", "vci"):
+        raise ValueError(f"EFG integration {integration!r} is not known; use 'gauss' or 'vci'")
     if basis not in BASES:
         raise ValueError(f"EFG basis {basis!r} is not known; use one of {tuple(BASES)}")
     if not support_factor > 0:
@@ -278,6 +283,9 @@ def efg_discretization(mesh: Mesh6, basis: str = "quadratic", support_factor: fl
     log.info("EFG %s basis, s = %g: %d volume points, %.1f neighbours per point "
              "(row width %d), max cond(A) %.3g", basis, support_factor, len(X),
              vinfo.count.mean(), vinfo.width, vinfo.cond.max())
+    if integration == "vci":
+        volume = vci_test_gradients(volume, list(boundary.values()), nodes, radii,
+                                    order=min(degree - 1, 1))
     disc = Discretization("efg", mesh, volume, boundary, interpolating=False,
                           node_values=node_values)
     if return_info:

@@ -37,11 +37,15 @@ class PointOperator:
     points : the point set.
     D : (n, c, 2k) local operator at each point.
     offset : (c,) constant part ``y0`` (the identity for F).
+    D_test : (n, c, 2k) operator of the test functions if it differs from ``D``
+        (Petrov-Galerkin: r = sum w D_test^T s, K = sum w D_test^T C D).
     """
 
-    def __init__(self, points: PointSet, D: np.ndarray, offset: np.ndarray | None = None):
+    def __init__(self, points: PointSet, D: np.ndarray, offset: np.ndarray | None = None,
+                 D_test: np.ndarray | None = None):
         self.points = points
         self.D = D
+        self.D_test = D if D_test is None else D_test
         self.offset = np.zeros(D.shape[1]) if offset is None else offset
         self.group = points.group
         self.dofs = _local_dofs(points.nodes[:: points.group])  # (ngroups, 2k)
@@ -56,13 +60,20 @@ class PointOperator:
         if np.any(points.R <= 0):
             raise ValueError("volume points must lie off the axis (R > 0)")
         n, k = points.nodes.shape
-        D = np.zeros((n, 5, 2 * k))
-        D[:, 0, 0::2] = points.dN_dR
-        D[:, 1, 0::2] = points.dN_dZ
-        D[:, 2, 1::2] = points.dN_dR
-        D[:, 3, 1::2] = points.dN_dZ
-        D[:, 4, 0::2] = points.N / points.R[:, None]
-        return cls(points, D, _IDENTITY_F)
+
+        def operator(dN_dR, dN_dZ):
+            D = np.zeros((n, 5, 2 * k))
+            D[:, 0, 0::2] = dN_dR
+            D[:, 1, 0::2] = dN_dZ
+            D[:, 2, 1::2] = dN_dR
+            D[:, 3, 1::2] = dN_dZ
+            D[:, 4, 0::2] = points.N / points.R[:, None]
+            return D
+
+        D_test = None
+        if points.dN_dR_test is not None:
+            D_test = operator(points.dN_dR_test, points.dN_dZ_test)
+        return cls(points, operator(points.dN_dR, points.dN_dZ), _IDENTITY_F, D_test)
 
     @classmethod
     def displacement(cls, points: PointSet) -> "PointOperator":
@@ -96,7 +107,7 @@ class PointOperator:
         """(ngroups, 2k) group sums of w D^T s for point values s (n, c)."""
         p = self._points(groups)
         ws = s[p] * self.points.weight[p, None]
-        v = np.einsum("pcd,pc->pd", self.D[p], ws)
+        v = np.einsum("pcd,pc->pd", self.D_test[p], ws)
         return v.reshape(-1, self.group, v.shape[1]).sum(axis=1)
 
     def local_matrix(self, C: np.ndarray, groups: np.ndarray | None = None) -> np.ndarray:
@@ -105,7 +116,7 @@ class PointOperator:
         D = self.D[p]
         n, c, m = D.shape
         WCD = np.matmul(C[p] * self.points.weight[p, None, None], D)  # (n, c, 2k)
-        Dg = D.reshape(-1, self.group * c, m)           # stack the group's points
+        Dg = self.D_test[p].reshape(-1, self.group * c, m)  # stack the group's points
         return np.matmul(Dg.transpose(0, 2, 1), WCD.reshape(-1, self.group * c, m))
 
 

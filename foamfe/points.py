@@ -30,6 +30,9 @@ class PointSet:
     cell : (n,) background cell (volume sets) or boundary facet (boundary sets).
     group : number of consecutive points that share one row of ``nodes``.
     normal : (n, 2) outward unit reference normal (boundary sets only).
+    dN_dR_test, dN_dZ_test : (n, k) gradients of the *test* functions when they differ
+        from the trial gradients (EFG with variationally consistent integration:
+        Petrov-Galerkin), else None.
     """
 
     R: np.ndarray
@@ -42,6 +45,8 @@ class PointSet:
     cell: np.ndarray
     group: int = 1
     normal: np.ndarray | None = None
+    dN_dR_test: np.ndarray | None = None
+    dN_dZ_test: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         n, k = self.nodes.shape
@@ -76,7 +81,7 @@ class PointSet:
         pick = lambda a: None if a is None else a[mask]  # noqa: E731
         return PointSet(self.R[mask], self.Z[mask], self.weight[mask], self.nodes[mask],
                         self.N[mask], self.dN_dR[mask], self.dN_dZ[mask], self.cell[mask],
-                        1, pick(self.normal))
+                        1, pick(self.normal), pick(self.dN_dR_test), pick(self.dN_dZ_test))
 
 
 def concatenate(sets: list[PointSet]) -> PointSet:

@@ -197,11 +197,10 @@ def test_compression_force_on_the_plateau(compression):
     assert np.abs(err[on]).max() <= 5e-3, err
 
 
-@pytest.mark.xfail(strict=True, raises=AssertionError, reason=(
-    "first converged step (d = 0.25 mm, 1.25 % strain, just past yield): EFG force "
-    "-0.86 % below the semi-analytic one; the background integration error spreads "
-    "F_ZZ over 0.977..0.992 (uniform 0.9877) and 24 of 252 points are still elastic"))
 def test_compression_force_at_every_step(compression):
+    """0.5 % at every step, the first (just past yield) included. With the plain 7-point
+    rule the first step was -0.86 % off (F_ZZ spread over 0.977..0.992 by integration
+    error); with the default integration = "vci" it passes."""
     _, err = compression
     assert np.abs(err).max() <= 5e-3, err
 
@@ -252,8 +251,10 @@ def lame_rates():
 
 
 @pytest.mark.xfail(strict=True, raises=AssertionError, reason=(
-    "EFG (quadratic, 7-point background rule) does not converge on the Lame tube: "
-    "L2 = 1.20e-3, 8.87e-4, 7.37e-4, 7.84e-4 on 4x1 .. 32x8 (rates 0.43, 0.27, -0.09); "
+    "EFG (quadratic) does not reach the optimal rate on the Lame tube: with the "
+    "default integration = vci, L2 = 2.88e-4, 2.91e-4, 2.27e-4, 6.04e-5 on 4x1 .. 32x8 "
+    "(rates -0.01, 0.36, 1.91); with the plain 7-point rule "
+    "L2 = 1.20e-3, 8.87e-4, 7.37e-4, 7.84e-4 (rates 0.43, 0.27, -0.09); "
     "FEM on the same meshes: rate 3 down to its 5e-5 floor; the L2 projection onto "
     "the same MLS space converges at rate 2-3 (2.3e-6 .. 1.2e-8)"))
 def test_lame_quadratic_l2_rate(lame_rates):
@@ -299,8 +300,6 @@ def test_hertz_force_coarse_gap_tolerance():
 
 # ----------------------------------------------------- 5. too small a support, CLI
 
-@pytest.mark.xfail(strict=True, raises=AssertionError, reason=(
-    "compare.cli.main does not catch efg.EFGStabilityError: exit 1 with a traceback"))
 def test_too_small_support_fails_cleanly(tmp_path):
     cmd = [sys.executable, "-m", "compare", "run",
            str(VERIFY / "homogeneous_compression.toml"), "--method", "efg", "--quiet",
@@ -315,3 +314,23 @@ def test_too_small_support_fails_cleanly(tmp_path):
     assert "point" in line and "(R, Z)" in line                 # names the point
     assert "sees 3 node(s)" in line and "at least 6" in line    # the coverage
     assert "support_factor" in line and "basis='linear'" in line  # what to change
+
+
+# ------------------------------------------- 1b. patch test with consistent integration
+
+@pytest.mark.parametrize("basis", ["linear", "quadratic"])
+@pytest.mark.parametrize("load", ["small", "finite"])
+def test_patch_with_variationally_consistent_integration(basis, load, monkeypatch):
+    """The same patch test with the case default integration = "vci" (efg/vci.py: the
+    7-point rule with corrected test gradients). Measured: |u_h - u|/|u| = 1.1e-5 /
+    1.2e-5 (linear, small / finite), 6.4e-6 / 6.7e-6 (quadratic); |F_h - F| = 2.2e-4,
+    1.8e-4, 2.2e-4, 2.4e-4 times |H| (the plain rule: 6e-3 and 0.12). The remainder
+    comes from the point-wise multipliers of the boundary constraints."""
+    import efg.discretization as ed
+    monkeypatch.setattr(sys.modules[__name__], "efg_discretization",
+                        lambda mesh, b, s: ed.efg_discretization(mesh, b, s, integration="vci"))
+    a, d, steps = PATCH[load]
+    eu, eF = _patch(basis, a, d, steps)
+    H = max(abs(a), abs(d))
+    assert eu <= 1e-4, f"u error {eu:.3e}"
+    assert eF * H <= 1e-4 * (1 + H), f"F error {eF * H:.3e} relative to |F|"

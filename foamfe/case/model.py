@@ -357,6 +357,9 @@ EFG_KEYS = {
     "quadrature": Key(_Seven(), 7, "points per background cell"),
     "penalty": Key(AutoOr(POS), "auto", "EBC penalty eps_u or auto"),
     "tol_constraint": Key(POS, 1e-6, "relative EBC violation tolerance"),
+    "integration": Key(Choice("vci", "gauss"), "vci",
+                       "background integration: the 7-point rule with variationally "
+                       "consistent test gradients (vci, passes the patch test) or plain"),
 }
 
 
@@ -370,6 +373,7 @@ class Efg:
     quadrature: int = 7
     penalty: str | float = "auto"
     tol_constraint: float = 1e-6
+    integration: str = "vci"
 
 
 OUTPUT_KEYS = {

@@ -1,0 +1,89 @@
+"""Variationally consistent integration (VCI) of the EFG weak form on background cells.
+
+Gauss quadrature of MLS shape functions on background cells does not integrate the
+divergence identity exactly, so EFG fails the patch test (measured: 2e-3 to 6e-3 in u
+on a 4 x 6 cylinder with the 7-point rule). Following Chen, Hillman & Rüter (2013), the
+*test* function gradients are corrected so that, for every node I and every test
+monomial q of the correction space, the quadrature satisfies the axisymmetric
+integration constraints exactly:
+
+.. math::
+
+   \\sum_v w\\,[(\\tilde\\Phi_{I,R} + \\Phi_I/R)\\,q + \\Phi_I q_{,R}]
+       = \\sum_b w\\, \\Phi_I\\, q\\, n_R, \\qquad
+   \\sum_v w\\,[\\tilde\\Phi_{I,Z}\\, q + \\Phi_I q_{,Z}] = \\sum_b w\\, \\Phi_I\\, q\\, n_Z,
+
+(v volume points, b boundary points, w = 2πR dA or 2πR ds), with
+:math:`\\tilde\\nabla\\Phi_I = \\nabla\\Phi_I + \\sum_\\beta c_{I\\beta}\\, q_\\beta(x)` on the
+support of I. ``order`` 0 uses q = 1 (linear patch test), order 1 uses
+q in {1, ξ, η} (quadratic consistency), with ξ, η the coordinates relative to x_I scaled
+by the support radius. The trial gradients stay the MLS ones, so F reproduces
+homogeneous deformations exactly (Petrov-Galerkin).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from foamfe.points import PointSet
+
+
+def _entries(points: PointSet, nodes: np.ndarray, radii: np.ndarray, order: int):
+    """Support entries (point, slot) of a point set, their node, the test monomials q
+    and their gradients, each (ne, nq)."""
+    pid, slot = np.nonzero(points.N != 0)
+    node = points.nodes[pid, slot]
+    h = radii[node]
+    xi = (points.R[pid] - nodes[node, 0]) / h
+    eta = (points.Z[pid] - nodes[node, 1]) / h
+    one, zero = np.ones_like(h), np.zeros_like(h)
+    if order == 0:
+        return pid, slot, node, one[:, None], zero[:, None], zero[:, None]
+    q = np.column_stack([one, xi, eta])
+    q_R = np.column_stack([zero, 1 / h, zero])
+    q_Z = np.column_stack([zero, zero, 1 / h])
+    return pid, slot, node, q, q_R, q_Z
+
+
+def _node_sums(node: np.ndarray, values: np.ndarray, nnodes: int) -> np.ndarray:
+    """(nnodes, ...) sums of per-entry values (ne, ...) over the entries of each node."""
+    flat = values.reshape(len(node), -1)
+    out = np.stack([np.bincount(node, flat[:, j], nnodes) for j in range(flat.shape[1])], 1)
+    return out.reshape((nnodes,) + values.shape[1:])
+
+
+def vci_test_gradients(volume: PointSet, boundary: list[PointSet], nodes: np.ndarray,
+                       radii: np.ndarray, order: int) -> PointSet:
+    """The volume point set with VCI-corrected test gradients (module docstring).
+
+    Parameters
+    ----------
+    volume : volume points with the MLS shape functions.
+    boundary : point sets covering the whole boundary (all edges).
+    nodes : (nn, 2) node coordinates; radii : (nn,) support radii.
+    order : 0 (constant correction) or 1 (linear correction).
+    """
+    nn = len(nodes)
+    pid, slot, node, q, q_R, q_Z = _entries(volume, nodes, radii, order)
+    w = volume.weight[pid]
+    N = volume.N[pid, slot]
+    M = _node_sums(node, w[:, None, None] * q[:, :, None] * q[:, None, :], nn)
+    res_R = -_node_sums(node, w[:, None] * ((volume.dN_dR[pid, slot] + N / volume.R[pid])[:, None]
+                                             * q + N[:, None] * q_R), nn)
+    res_Z = -_node_sums(node, w[:, None] * (volume.dN_dZ[pid, slot][:, None] * q
+                                             + N[:, None] * q_Z), nn)
+    for b in boundary:
+        bp, bs, bn, bq, _, _ = _entries(b, nodes, radii, order)
+        wb = (b.weight[bp] * b.N[bp, bs])[:, None] * bq
+        res_R += _node_sums(bn, wb * b.normal[bp, :1], nn)
+        res_Z += _node_sums(bn, wb * b.normal[bp, 1:], nn)
+    # nodes whose support holds no volume point keep their gradients (M = 0)
+    ok = np.abs(np.linalg.det(M)) > 0
+    c_R, c_Z = np.zeros_like(res_R), np.zeros_like(res_Z)
+    c_R[ok] = np.linalg.solve(M[ok], res_R[ok][..., None])[..., 0]
+    c_Z[ok] = np.linalg.solve(M[ok], res_Z[ok][..., None])[..., 0]
+    dR_test, dZ_test = volume.dN_dR.copy(), volume.dN_dZ.copy()
+    dR_test[pid, slot] += np.einsum("eq,eq->e", q, c_R[node])
+    dZ_test[pid, slot] += np.einsum("eq,eq->e", q, c_Z[node])
+    return PointSet(volume.R, volume.Z, volume.weight, volume.nodes, volume.N, volume.dN_dR,
+                    volume.dN_dZ, volume.cell, volume.group, volume.normal, dR_test, dZ_test)
