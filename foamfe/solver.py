@@ -281,6 +281,8 @@ class Solver:
         u = self.u.copy()
         if self.dt_last > 0:
             u += self.du_last * (dt / self.dt_last)  # linear predictor
+        elif np.any(p.fixed_values):
+            u = self._tangent_predictor(t_new)
         u[p.fixed_dofs] = t_new * p.fixed_values
         iterations = 0
         residuals: list[float] = []
@@ -295,6 +297,21 @@ class Solver:
                 return u, upd, f_int, iterations, residuals
         raise StepFailed(f"augmented Lagrangian not satisfied after "
                          f"{self.settings.max_augmentations} augmentations")
+
+    def _tangent_predictor(self, t_new: float) -> np.ndarray:
+        """First-step start value: the prescribed increment pushed through the tangent
+        of the converged state, :math:`\Delta u_f = -K_{ff}^{-1} K_{fc}\, \Delta u_c`
+        (moving only the prescribed DOFs would crush the cells along that boundary)."""
+        p = self.problem
+        du_c = (t_new - self.t) * p.fixed_values
+        u = self.u.copy()
+        try:
+            K = self._evaluate(self.u, self.t)[1]
+            rhs = K[self.free][:, p.fixed_dofs] @ du_c
+            u[self.free] -= self.linear.solve(self._free_part(K), rhs)
+        except (StepFailed, np.linalg.LinAlgError):
+            return self.u.copy()  # fall back to the plain start value
+        return u
 
     def _commit(self, u, upd, f_int, dt):
         self.du_last = u - self.u
