@@ -12,8 +12,9 @@ Problems and references:
   :math:`\\|u_h - u\\|_{L^2} / \\|u\\|_{L^2}` (dV = 2 pi R dA), and the same for the
   displacement gradient (an energy-like norm).
 - Homogeneous compression (``verify/homogeneous_compression``): the semi-analytic
-  uniaxial-stress force (:func:`compare.metrics.analytic_force`); error: the largest
-  force difference over the converged steps relative to the largest reference force.
+  uniaxial-stress force (:func:`compare.metrics.analytic_force`) at the top face's
+  actual final displacement (the plate penetrates by up to ``contact.tol_gap``);
+  error: relative difference of the final force.
 - Indentation: no closed form; the reference is the finest FEM run made here (named
   in the results). Error: relative difference of the final punch force.
 """
@@ -88,8 +89,7 @@ def study(problem: str, meshes: list[list[str]], variants: list[str] | None = No
     name = {"lame": "verify/lame_tube", "homogeneous": "verify/homogeneous_compression",
             "indentation": "indentation"}[problem]
     base = {"lame": ["boundary.2.pressure=1e-6", "solver.tol=1e-8"],
-            # tight gap tolerance: the plate's penetration (<= tol_gap) shifts the curve
-            "homogeneous": ["solver.tol=1e-10", "contact.tol_gap=1e-6"],
+            "homogeneous": ["solver.tol=1e-10"],
             "indentation": []}[problem]
     ref_force, ref_info = None, None
     if problem == "indentation":
@@ -119,9 +119,13 @@ def study(problem: str, meshes: list[list[str]], variants: list[str] | None = No
                 row["error"] = row["error_L2"]
             elif problem == "homogeneous":
                 from .metrics import analytic_force
-                f = np.array(r["force"])
-                fa = analytic_force(case, np.array(r["displacement"]))
-                row["error"] = float(np.max(np.abs(f - fa)) / np.max(np.abs(fa)))
+                # at the top face's actual axial displacement (weighted mean of u_z over
+                # its boundary points): the plate penetrates by up to tol_gap, which
+                # would otherwise show up as a force error
+                top = r["solver"].problem.disc.boundary["top"]
+                d = -float(np.average(top.interpolate(r["solver"].u)[:, 1], weights=top.weight))
+                fa = float(analytic_force(case, np.array([d]))[0])
+                row["error"] = float(abs(r["final_force"] - fa) / abs(fa))
             else:
                 row["final_force"] = r["final_force"]
                 row["error"] = float("nan")   # set below, once the reference is known
@@ -158,7 +162,7 @@ def plot_study(result: dict, path) -> None:
             drawn = True
             ax.loglog([r["wall"] for r in rs], [r["error"] for r in rs], "o-", label=label)
     ax.set_xlabel("wall time (s, set-up + solve)")
-    ylabel = {"lame": "relative L2 error of u", "homogeneous": "max relative force error",
+    ylabel = {"lame": "relative L2 error of u", "homogeneous": "relative error of the final force",
               "indentation": "relative error of the final force"}[result["problem"]]
     ax.set_ylabel(ylabel)
     title = result["case"]
