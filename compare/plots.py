@@ -311,6 +311,7 @@ def plot_deformed(out: Path, runs: dict[str, MethodRun], case=None,
                 if j == 0:
                     ax.set_ylabel(f"{method_label(runs[m])}\nz (mm)", fontsize=8.5)
             from matplotlib.cm import ScalarMappable
+            from matplotlib.ticker import FormatStrFormatter
             from matplotlib.colors import Normalize
 
             sm = ScalarMappable(Normalize(lo, hi), cmap="viridis")
@@ -318,6 +319,7 @@ def plot_deformed(out: Path, runs: dict[str, MethodRun], case=None,
                               fraction=0.06, pad=0.02, aspect=25)
             cb.set_label(f"{name} ({unit})" if unit != "–" else f"{name} (–)", fontsize=8)
             cb.set_ticks(MaxNLocator(nbins=3).tick_values(lo, hi))
+            cb.ax.xaxis.set_major_formatter(FormatStrFormatter("%.4g"))  # no offset text
             cb.ax.set_xlim(lo, hi)
             cb.ax.tick_params(labelsize=7)
         fig.suptitle(f"{label} on the deformed shape\n(one colour scale per column)",
@@ -384,7 +386,7 @@ def plot_revolved(out: Path, runs: dict[str, MethodRun], name: str = "q") -> Pat
             pl.add_mesh(body, scalars=name, clim=(lo, hi), cmap="viridis",
                         show_scalar_bar=(j == n - 1),
                         scalar_bar_args=dict(title=f"{name} ({unit})", n_labels=4,
-                                             fmt="%.3g", vertical=True, position_x=0.88,
+                                             fmt="%.4g", vertical=True, position_x=0.88,
                                              position_y=0.2, height=0.6, width=0.06,
                                              title_font_size=14, label_font_size=12))
             pl.add_text(f"{method_label(runs[m])}, t = {s.t:.3g}", font_size=10,
