@@ -11,12 +11,10 @@ same Neo-Hookean strain energy
 and the same relative residual tolerance (residual of the free DOFs over the
 reaction norm of the prescribed ones).
 
-Our solver moves the prescribed DOFs first and evaluates there; on the first increment
-that inverts the top row of cells (a 2 mm platen step against mid-edge nodes left
-behind), so our side runs with adaptive stepping (cutbacks, then growth) and reports
-the steps it took; the curve points are the same five (``outputs = 5``). FElupe's
-first iteration solves the linearised problem with the prescribed increment, which
-moves the interior consistently. FElupe is GPL and used here as a black box
+Our side runs with adaptive stepping allowed, so that a failed increment is cut back
+rather than ending the run (earlier versions of our solver moved the prescribed DOFs
+before the first iteration, which inverted the top cells on a 2 mm increment); the
+curve points are the same five (``outputs = 5``) and the steps taken are reported. FElupe is GPL and used here as a black box
 through its public API only; nothing of it is copied.
 
 FElupe's axisymmetric fields order the components (axial, radial), so its mesh is ours

@@ -195,11 +195,9 @@ def write_markdown(res: dict, path: Path) -> Path:
               f"Neo-Hookean cylinder R {p['radius']}, H {p['height']} (mu {p['mu']}, K "
               f"{p['bulk']} MPa), clamped bottom, top platen clamped and moved {p['move']} mm in "
               f"{p['increments']} increments, axis u_r = 0; same TRI6 mesh, same 7-point rule, "
-              f"relative tolerance {fe['tol']:g} in both. FElupe used as a black box. Our solver "
-              "moves the prescribed DOFs before the first iteration, which inverts the top cells "
-              "on a 2 mm increment, so it runs with adaptive cutbacks (steps column) and lands "
-              "on the same five curve points; FElupe's first iteration is a linearised solve "
-              "with the prescribed increment.", ""]
+              f"relative tolerance {fe['tol']:g} in both. FElupe used as a black box. Our side "
+              "runs with adaptive stepping allowed (it lands on the same five curve points; "
+              "the steps column shows whether it needed cutbacks).", ""]
         L += _table(["code", "linear solver", "DOFs", "steps", "iterations", "set-up s",
                      "solve s", "total s", "s / iteration", "final force N"],
                     [[r["code"], r["linear_solver"], r["dofs"], r["steps"], r["iterations"],
