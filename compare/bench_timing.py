@@ -40,14 +40,8 @@ def build_solver(case, method: str):
     from foamfe.solver import Solver
 
     t0 = time.perf_counter()
-    mesh = build_mesh(case)
-    if method == "fem":
-        from foamfe.fem import fem_discretization
-        disc = fem_discretization(mesh)
-    else:  # as compare.run.build_discretization, with the case's basis and support
-        from efg import efg_discretization
-        disc = efg_discretization(mesh, basis=case.efg.basis,
-                                  support_factor=case.efg.support_factor)
+    from compare.run import build_discretization
+    disc = build_discretization(case, build_mesh(case), method)
     solver = Solver(build_problem(case, disc, build_material(case)), solver_settings(case))
     return solver, time.perf_counter() - t0
 

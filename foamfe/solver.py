@@ -299,7 +299,7 @@ class Solver:
                          f"{self.settings.max_augmentations} augmentations")
 
     def _tangent_predictor(self, t_new: float) -> np.ndarray:
-        """First-step start value: the prescribed increment pushed through the tangent
+        r"""First-step start value: the prescribed increment pushed through the tangent
         of the converged state, :math:`\Delta u_f = -K_{ff}^{-1} K_{fc}\, \Delta u_c`
         (moving only the prescribed DOFs would crush the cells along that boundary)."""
         p = self.problem
