@@ -133,13 +133,17 @@ class Assembly:
         self.ndofs = ndofs
         self.operators = operators
         keys = {}
+        # (row, col) keys: int32 when they fit, which halves the sort of the EFG pattern
+        key_type = np.int32 if ndofs * ndofs < 2**31 else np.int64
         for name, op in operators.items():
-            d = op.dofs
-            keys[name] = (d[:, :, None] * ndofs + d[:, None, :]).ravel()
-        uniq = np.unique(np.concatenate(list(keys.values())))
+            d = op.dofs.astype(key_type)
+            keys[name] = (d[:, :, None] * key_type(ndofs) + d[:, None, :]).ravel()
+        uniq, inverse = np.unique(np.concatenate(list(keys.values())), return_inverse=True)
         idx_type = np.int32 if len(uniq) < 2**31 else np.int64
-        self._maps = {name: np.searchsorted(uniq, k).astype(idx_type) for name, k in keys.items()}
-        rows, cols = np.divmod(uniq, ndofs)
+        inverse = inverse.astype(idx_type)
+        bounds = np.cumsum([0] + [len(k) for k in keys.values()])
+        self._maps = {name: inverse[a:b] for name, a, b in zip(keys, bounds[:-1], bounds[1:])}
+        rows, cols = np.divmod(uniq.astype(np.int64), ndofs)
         self.indptr = np.concatenate([[0], np.cumsum(np.bincount(rows, minlength=ndofs))])
         self.indices = cols.astype(idx_type)
         self.nnz = len(uniq)
