@@ -161,6 +161,8 @@ def plot_study(result: dict, path) -> None:
         if rs:
             drawn = True
             ax.loglog([r["wall"] for r in rs], [r["error"] for r in rs], "o-", label=label)
+    from matplotlib.ticker import NullFormatter
+    ax.xaxis.set_minor_formatter(NullFormatter())  # minor labels overlap on short ranges
     ax.set_xlabel("wall time (s, set-up + solve)")
     ylabel = {"lame": "relative L2 error of u", "homogeneous": "relative error of the final force",
               "indentation": "relative error of the final force"}[result["problem"]]
