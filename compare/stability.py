@@ -538,14 +538,15 @@ def _table(header: list[str], rows: list[list]) -> list[str]:
     return lines + [""]
 
 
-def write_report(out: Path, res: dict, figs: dict, cfg: StabilityConfig, wall: float) -> Path:
+def write_report(out: Path, res: dict, figs: dict, cfg: StabilityConfig, wall: float,
+                 version: str = "") -> Path:
     """``DIR/STABILITY.md`` from the study results."""
     L = ["# Stability study", "",
          f"Produced by `python -m compare stability --out {out}` "
          f"({wall / 60:.1f} min on this machine, shared with other jobs; times are "
          "comparable only within one table). Coarse meshes; the hardening curve is the "
          "illustrative analytic default of SPEC.md, **not** experimental data.", "",
-         f"Code: {_code_version()}.", ""]
+         f"Code: {version or _code_version()}.", ""]
 
     L += ["## 1. Load-step size (fixed steps, `adaptive = false`)", "",
           "Step counts tried in ascending order until the first that reaches t = 1; "
@@ -668,6 +669,7 @@ def main(out: Path | None = None, config: StabilityConfig | None = None) -> int:
 
 def _run_all(cfg: StabilityConfig, out: Path) -> int:
     t0 = time.perf_counter()
+    version = _code_version()  # at the start: the modules imported are those of now
     res = {}
     for i, (name, fn) in enumerate(STUDIES, 1):
         t1 = time.perf_counter()
@@ -679,7 +681,7 @@ def _run_all(cfg: StabilityConfig, out: Path) -> int:
             _finite({"config": asdict(cfg), **res}), indent=1, allow_nan=False,
             default=_json_default))
     figs = _figures(out, res)
-    path = write_report(out, res, figs, cfg, time.perf_counter() - t0)
+    path = write_report(out, res, figs, cfg, time.perf_counter() - t0, version)
     log.info("wrote %s (%.1f min)", path, (time.perf_counter() - t0) / 60)
     return 0
 
