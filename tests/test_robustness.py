@@ -67,12 +67,7 @@ def check_consistent(d: Path, status: str) -> tuple[dict, np.ndarray]:
     assert float(ck["t"]) == pytest.approx(t_last, abs=1e-14)
     assert int(ck["step"]) == len(rows)
     for k in ck.files:
-        if k.endswith(".xi"):  # contact slip history: NaN is its "not in contact" mark
-            free = np.isnan(ck[k])
-            assert np.all(ck[k.replace(".xi", ".t_T")][free] == 0.0), k
-            assert np.all(np.isfinite(ck[k][~free])), k
-        else:
-            assert np.all(np.isfinite(ck[k])), k
+        assert np.all(np.isfinite(ck[k])), k  # no NaN marker either (contact: .touching)
     snaps = re.findall(r'timestep="([^"]+)"[^>]*file="([^"]+)"', (d / "fields.pvd").read_text())
     assert snaps and float(snaps[0][0]) == 0.0
     listed = set()

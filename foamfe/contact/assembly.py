@@ -111,11 +111,15 @@ class ContactPair:
     def checkpoint(self) -> dict:
         """The committed state as plain arrays (for restart files)."""
         lam, hist = self._committed
-        return {"lam": lam.copy(), "xi": hist.xi.copy(), "t_T": hist.t_T.copy()}
+        touching = np.isfinite(hist.xi)  # xi is NaN where a point is not in contact
+        return {"lam": lam.copy(), "xi": np.where(touching, hist.xi, 0.0),
+                "touching": touching, "t_T": hist.t_T.copy()}
 
     def restore(self, data: dict) -> None:
         """Resume from :meth:`checkpoint` data."""
+        xi = np.array(data["xi"], dtype=float)
+        if "touching" in data:  # files never hold NaN; restore the in-memory marker
+            xi[~np.asarray(data["touching"], dtype=bool)] = np.nan
         self._committed = (np.array(data["lam"], dtype=float),
-                           SlipHistory(np.array(data["xi"], dtype=float),
-                                       np.array(data["t_T"], dtype=float)))
+                           SlipHistory(xi, np.array(data["t_T"], dtype=float)))
         self.rollback()
