@@ -8,6 +8,7 @@ when a step has converged; a failed step leaves no trace.
 
 from __future__ import annotations
 
+import functools
 import logging
 import time
 from dataclasses import dataclass, field
@@ -171,14 +172,11 @@ class Solver:
                   self._force_floor)
         return R, K, upd, ref, f_int
 
-    @property
+    @functools.cached_property
     def _force_floor(self) -> float:
-        """A force far below any meaningful load: E(rho0) * (reference volume)^(2/3) * 1e-12."""
-        if not hasattr(self, "_floor"):
-            pts = self.problem.disc.volume
-            E = float(np.max(self.problem.material.youngs_modulus(np.ones(1) * 1.0)))
-            self._floor = 1e-12 * E * pts.weight.sum() ** (2 / 3)
-        return self._floor
+        """A force far below any meaningful load: 1e-12 E(rho* = 1) V^(2/3)."""
+        E = float(self.problem.material.youngs_modulus(np.ones(1))[0])
+        return 1e-12 * E * self.problem.disc.volume.weight.sum() ** (2 / 3)
 
     # --- one Newton solve -----------------------------------------------------------
     def _line_search(self, u: np.ndarray, du: np.ndarray, t: float, rn: float):
