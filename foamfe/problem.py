@@ -5,7 +5,6 @@ from __future__ import annotations
 import numpy as np
 
 from .discretization import Discretization
-from .points import concatenate
 from .solver import Problem, SolverSettings
 from .terms import ConstraintTerm, PressureTerm, edge_lengths
 
