@@ -123,6 +123,15 @@ def point_fields(state) -> dict[str, np.ndarray]:
     return {"q": state.q, "p": state.p, "eps_v_p": state.eps_v_p, "rho_rel": state.rho_rel}
 
 
+def node_fields(solver) -> dict[str, np.ndarray] | None:
+    """Nodal fields of the snapshots: the contact pressure t_N where there is contact."""
+    if not solver.problem.terms:
+        return None
+    from foamfe.contact.term import normal_traction_at_nodes
+    t_N = normal_traction_at_nodes(solver.problem.terms, solver.problem.disc.nnodes)
+    return None if t_N is None else {"t_N": t_N}
+
+
 def _frozen(data: dict) -> dict:
     """A deep copy of checkpoint data (the solver may reuse its arrays)."""
     return {k: (np.array(v, copy=True) if isinstance(v, np.ndarray) else v)
@@ -171,7 +180,8 @@ def run_method(case, method: str, mesh, out: Path, quiet: bool = False,
                        "points": disc.volume.size}
             writer.write_summary(summary)
             if data is None:
-                writer.write_fields(0.0, solver.u, point_fields(solver.state))
+                writer.write_fields(0.0, solver.u, point_fields(solver.state),
+                                    node_fields(solver))
             committed = _frozen(solver.checkpoint())  # state of the last curve row
         every = case.output.checkpoint_every
         bar = _progress(quiet)
@@ -185,7 +195,8 @@ def run_method(case, method: str, mesh, out: Path, quiet: bool = False,
                                    "force": rec.force, "newton_iters": rec.iterations,
                                    "wall_time": wall, "step": rec.step, "dt": rec.dt})
                 if rec.output and case.output.fields:
-                    writer.write_fields(rec.t, solver.u, point_fields(solver.state))
+                    writer.write_fields(rec.t, solver.u, point_fields(solver.state),
+                                        node_fields(solver))
                 if every and rec.step % every == 0:
                     writer.save_checkpoint({**committed, "wall_time": wall})
                 summary.update(steps=rec.step, newton_iterations=solver.total_iterations,

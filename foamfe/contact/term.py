@@ -35,8 +35,10 @@ class ContactTerm:
     :math:`-\\sum_p w_p N^T (\\partial f/\\partial x) N` to the tangent.
     """
 
-    def __init__(self, name: str, obstacle, points, eps_N, eps_T, tol_gap: float):
+    def __init__(self, name: str, obstacle, points, eps_N, eps_T, tol_gap: float,
+                 facets: np.ndarray | None = None):
         self.name = name
+        self.facets = facets  # (ngroups, nodes) boundary facet of each group of points
         self.obstacle = obstacle
         self.pair = ContactPair(obstacle, points, eps_N, eps_T)
         self.operator = PointOperator.displacement(points)
@@ -100,9 +102,31 @@ def contact_terms(case, disc, material, E0: float) -> list[ContactTerm]:
         eps_N = np.full_like(h, float(co.penalty_normal))
     if co.penalty_tangential != "auto":
         eps_T = np.full_like(h, float(co.penalty_tangential))
+    facets = np.vstack([disc.mesh.edges[n] for n in names])
     terms = []
     for i, cfg in enumerate(case.obstacle):
         obs = make_obstacle(cfg, i)
         terms.append(ContactTerm(f"contact{i}_{obs.name}", obs, points, eps_N, eps_T,
-                                 co.tol_gap))
+                                 co.tol_gap, facets))
     return terms
+
+
+def normal_traction_at_nodes(terms: list, nnodes: int) -> np.ndarray | None:
+    """Nodal contact pressure t_N (MPa) of all contact terms, for the field snapshots.
+
+    Each boundary facet gets the mean t_N of its Gauss points; a node takes the mean over
+    the facets it belongs to (0 away from the contact boundary). None without contact.
+    """
+    contact = [t for t in terms if isinstance(t, ContactTerm) and t.facets is not None]
+    if not contact:
+        return None
+    out = np.zeros(nnodes)
+    for term in contact:
+        if term.response is None:
+            continue
+        per_facet = term.response.t_N.reshape(len(term.facets), -1).mean(axis=1)
+        nodes = term.facets.ravel()
+        count = np.bincount(nodes, minlength=nnodes)
+        total = np.bincount(nodes, np.repeat(per_facet, term.facets.shape[1]), nnodes)
+        out += np.divide(total, count, out=np.zeros(nnodes), where=count > 0)
+    return out
