@@ -9,21 +9,11 @@ import time
 import types
 from pathlib import Path
 
-import pytest
 
 from compare import cli
 
 ROOT = Path(__file__).resolve().parents[1]
 UNIAXIAL = ROOT / "cases" / "uniaxial_compression.toml"
-
-
-@pytest.fixture(autouse=True)
-def restore_logging():
-    root = logging.getLogger()
-    handlers, level = list(root.handlers), root.level
-    yield
-    root.handlers[:] = handlers
-    root.setLevel(level)
 
 
 def fake_module(monkeypatch, name: str, attr: str, result=0):

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import logging
 from pathlib import Path
 
 import numpy as np
@@ -40,15 +39,6 @@ def test_write_csv_exact_columns_full_precision(tmp_path):
     d = read(tmp_path)
     assert list(d) == COLUMNS.split(",")
     assert all(np.array_equal(d[c], res[c]) for c in d)
-
-
-@pytest.fixture(autouse=True)
-def restore_logging():
-    root = logging.getLogger()
-    handlers, level = list(root.handlers), root.level
-    yield
-    root.handlers[:] = handlers
-    root.setLevel(level)
 
 
 def read(out: Path) -> dict[str, np.ndarray]:

@@ -183,19 +183,20 @@ class Hardening:
 
 @dataclass(frozen=True)
 class MaterialSpec:
-    """``[material]``: every key defaults to the documented reading of SPEC.md."""
+    """``[material]``: every key defaults to the documented reading of SPEC.md (the
+    defaults live once, in ``MATERIAL_KEYS``)."""
 
-    model: str = "crushable_foam"
-    E_matrix: float = 928.092
-    c: float = 1.0
-    gamma: float = 1.54
-    rho_rel: float = 0.049
-    nu: float = 0.25
-    nu_p: float = 0.0
-    sigma_c0: float = 0.082034
-    p_c0: float = 0.040470
-    k_t: float = 0.10
-    p_c_min_fraction: float = 0.05
+    model: str = MATERIAL_KEYS["model"].default
+    E_matrix: float = MATERIAL_KEYS["E_matrix"].default
+    c: float = MATERIAL_KEYS["c"].default
+    gamma: float = MATERIAL_KEYS["gamma"].default
+    rho_rel: float = MATERIAL_KEYS["rho_rel"].default
+    nu: float = MATERIAL_KEYS["nu"].default
+    nu_p: float = MATERIAL_KEYS["nu_p"].default
+    sigma_c0: float = MATERIAL_KEYS["sigma_c0"].default
+    p_c0: float = MATERIAL_KEYS["p_c0"].default
+    k_t: float = MATERIAL_KEYS["k_t"].default
+    p_c_min_fraction: float = MATERIAL_KEYS["p_c_min_fraction"].default
     hardening: Hardening = Hardening()
 
     @property
