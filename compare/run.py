@@ -158,9 +158,10 @@ def run_method(case, method: str, mesh, out: Path, quiet: bool = False,
             disc = build_discretization(case, mesh, method)
             material = build_material(case)
             solver = Solver(build_problem(case, disc, material), solver_settings(case))
-        except (KeyboardInterrupt, _Terminated):
-            log.warning("%s: interrupted while setting up; nothing written", method.upper())
-            return {"method": method, "status": "interrupted", "reason": "interrupted during "
+        except (KeyboardInterrupt, _Terminated) as err:
+            name = "SIGINT" if isinstance(err, KeyboardInterrupt) else "SIGTERM"
+            log.warning("%s: %s while setting up; nothing written", method.upper(), name)
+            return {"method": method, "status": "interrupted", "reason": f"{name} during "
                     "set-up", "steps": 0, "newton_iterations": 0, "wall_time": 0.0, "dofs": 0}
         with guard.deferred():
             writer = RunWriter(out, disc, method, restart=restart is not None)

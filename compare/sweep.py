@@ -233,7 +233,7 @@ def run_task(case_text: str, overrides: list[str], method: str, run_dir: str,
         return {**base, "status": "rejected", "reason": str(e)}
     except KeyboardInterrupt:  # before or after the solver loop (run_method handles its own)
         return {**(read_run(run_dir, method) or base), "status": "interrupted",
-                "reason": "interrupted before the run completed"}
+                "reason": "SIGINT before the run completed"}
     except Exception as e:
         error_file.parent.mkdir(parents=True, exist_ok=True)
         error_file.write_text(traceback.format_exc())
