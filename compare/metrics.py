@@ -358,6 +358,11 @@ def method_metrics(run: MethodRun) -> dict:
         m.update(t_final=float(run.curve["t"][-1]), final_displacement=float(d[-1]),
                  final_force=float(f[-1]), peak_force=float(f[k]),
                  peak_displacement=float(d[k]), curve_rows=int(len(f)))
+        if "viscous" in run.curve:  # stabilized run: how much the viscous forces did
+            work = np.trapezoid(np.r_[0.0, f], np.r_[0.0, d])
+            m.update(viscous_max=float(np.max(run.curve["viscous"])),
+                     viscous_work_fraction=float(run.curve["viscous_work"][-1] / abs(work))
+                     if work else None)
     else:
         m.update(t_final=None, final_displacement=None, final_force=None, peak_force=None,
                  peak_displacement=None, curve_rows=0)

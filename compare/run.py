@@ -187,14 +187,19 @@ def run_method(case, method: str, mesh, out: Path, quiet: bool = False,
         every = case.output.checkpoint_every
         bar = _progress(quiet)
 
+        stabilized = case.solver.stabilization > 0
+
         def on_step(rec):
             nonlocal committed
             with guard.deferred():
                 wall = wall0 + time.perf_counter() - t0
                 committed = _frozen(solver.checkpoint())
-                writer.write_step({"t": rec.t, "displacement": rec.displacement,
-                                   "force": rec.force, "newton_iters": rec.iterations,
-                                   "wall_time": wall, "step": rec.step, "dt": rec.dt})
+                row = {"t": rec.t, "displacement": rec.displacement, "force": rec.force,
+                       "newton_iters": rec.iterations, "wall_time": wall, "step": rec.step,
+                       "dt": rec.dt}
+                if stabilized:
+                    row.update(viscous=rec.viscous, viscous_work=rec.viscous_work)
+                writer.write_step(row)
                 if rec.output and case.output.fields:
                     writer.write_fields(rec.t, solver.u, point_fields(solver.state),
                                         node_fields(solver))

@@ -21,7 +21,8 @@ def solver_settings(case) -> SolverSettings:
                           max_steps=lo.max_steps, min_step=lo.min_step, growth=lo.growth,
                           cutback=lo.cutback, tol=so.tol, max_iter=so.max_iter,
                           line_search=so.line_search, linear_solver=so.linear_solver,
-                          max_augmentations=co.max_augmentations)
+                          max_augmentations=co.max_augmentations,
+                          stabilization=so.stabilization)
 
 
 def body_size(disc: Discretization) -> float:
@@ -83,7 +84,35 @@ def build_problem(case, disc: Discretization, material) -> Problem:
         monitor = lambda solver: (solver.t * float(d), first.load())  # noqa: E731
 
     dofs = np.array(sorted(fixed), dtype=np.int64)
-    return Problem(disc, material, dofs, np.array([fixed[d] for d in dofs]), terms, monitor)
+    damping = None
+    if case.solver.stabilization > 0:
+        damping = stabilization_damping(disc, case.solver.stabilization, E0)
+    return Problem(disc, material, dofs, np.array([fixed[d] for d in dofs]), terms, monitor,
+                   damping)
+
+
+def stabilization_damping(disc: Discretization, zeta: float, E0: float) -> np.ndarray:
+    r"""Per-DOF coefficients of the pseudo-viscous stabilization force.
+
+    .. math:: f^{visc}_i = c_i\,\frac{u_i - u_{n,i}}{\Delta t},\qquad
+              c_i = \zeta\,\frac{E_0}{L^2}\,m_i,\qquad
+              m_I = V\,\frac{\sum_p N_I(x_p)^2 w_p}{\sum_J \sum_p N_J(x_p)^2 w_p}
+
+    with t the pseudo-time of the load stepping (t in [0, 1]), E_0 = E(rho*_0), L the
+    body size and m the diagonally scaled (HRZ) lumped volume matrix, positive for
+    TRI6 and MLS shape functions alike, both DOFs of a node alike. A displacement rate
+    equal to the whole load history per unit t then meets a viscous stress of order
+    zeta E_0 (u/L): zeta is the ratio of viscous to elastic force at equal
+    "strain per unit t". This is the quasi-static stabilization of commercial codes for
+    problems that lose stability locally (here: softening in the tension zone and crush
+    fronts under a punch); it changes the answer, so the run reports the viscous force
+    and work (curve.csv ``viscous``, ``viscous_work``; run.json).
+    """
+    pts = disc.volume
+    diag = np.bincount(pts.nodes.ravel(), (pts.N ** 2 * pts.weight[:, None]).ravel(),
+                       minlength=disc.nnodes)
+    m = diag * pts.weight.sum() / diag.sum()
+    return np.repeat(zeta * E0 / body_size(disc) ** 2 * m, 2)
 
 
 def _penalty(value, E0: float, h: float) -> float:

@@ -43,6 +43,7 @@ class SolverSettings:
     line_search: bool = True
     linear_solver: str = "auto"
     max_augmentations: int = 20
+    stabilization: float = 0.0  # viscous stabilization factor zeta (0: off), see Problem
 
 
 class StepFailed(Exception):
@@ -73,11 +74,15 @@ class Term(Protocol):
 
 @dataclass
 class Problem:
-    """A discretized boundary value problem.
+    r"""A discretized boundary value problem.
 
     fixed_dofs / fixed_values: DOFs eliminated with u = t * fixed_values (FEM only).
     terms: boundary terms (contact, EBC by augmented Lagrangian, pressure).
     monitor: maps (solver) -> (displacement, force) for the load-displacement curve.
+    damping: (ndofs,) viscous stabilization coefficients c_i, or None (off): the
+        residual gains the pseudo-viscous force :math:`c_i (u_i - u_{n,i}) / \Delta t`
+        and the tangent :math:`c_i / \Delta t` on its diagonal (see
+        :func:`foamfe.problem.stabilization_damping`).
     """
 
     disc: Discretization
@@ -86,6 +91,7 @@ class Problem:
     fixed_values: np.ndarray = field(default_factory=lambda: np.zeros(0))
     terms: list = field(default_factory=list)
     monitor: Callable | None = None
+    damping: np.ndarray | None = None
 
 
 @dataclass
@@ -100,6 +106,8 @@ class StepRecord:
     displacement: float
     force: float
     output: bool
+    viscous: float = 0.0       # |viscous force| / |internal force| (stabilization only)
+    viscous_work: float = 0.0  # work of the viscous forces so far (N mm, over 2 pi)
 
 
 class Solver:
@@ -130,6 +138,12 @@ class Solver:
         self.trial: MaterialState | None = None
         self.f_int = np.zeros(self.ndofs)
         self.history: list[StepRecord] = []
+        self.viscous = self.viscous_work = 0.0
+        if problem.damping is not None:  # CSR positions of the diagonal, for c / dt
+            a = self.assembly
+            rows = np.repeat(np.arange(self.ndofs), np.diff(a.indptr))
+            self._diagonal = np.flatnonzero(a.indices == rows)
+            assert len(self._diagonal) == self.ndofs, "the pattern lacks diagonal entries"
 
     # --- residual and tangent -------------------------------------------------------
     def _submatrix_map(self, keep: np.ndarray):
@@ -167,6 +181,10 @@ class Solver:
         f_ext = self.assembly.vector(vectors)  # what the boundary terms apply, as -forces
         R = f_int + f_ext
         K = self.assembly.matrix(matrices)
+        c, dt = self.problem.damping, t - self.t
+        if c is not None and dt > 0:  # pseudo-viscous stabilization (off in the predictor)
+            R += c * (u - self.u) / dt
+            K.data[self._diagonal] += c / dt
         ref = max(np.linalg.norm(f_int[self.problem.fixed_dofs]), np.linalg.norm(f_ext),
                   self._force_floor)
         return R, K, upd, ref, f_int
@@ -311,6 +329,11 @@ class Solver:
         return u
 
     def _commit(self, u, upd, f_int, dt):
+        if self.problem.damping is not None:
+            f_visc = self.problem.damping * (u - self.u) / dt
+            self.viscous_work += float(f_visc @ (u - self.u))
+            self.viscous = np.linalg.norm(f_visc[self.free]) / max(np.linalg.norm(f_int),
+                                                                    self._force_floor)
         self.du_last = u - self.u
         self.dt_last = dt
         self.u = u
@@ -348,7 +371,9 @@ class Solver:
             self.total_iterations += its
             disp, force = self.problem.monitor(self) if self.problem.monitor else (np.nan, np.nan)
             rec = StepRecord(self.step, t_new, dt, its, res, disp, force,
-                             output=bool(np.isclose(t_new, next_out)))
+                             output=bool(np.isclose(t_new, next_out)),
+                             viscous=self.viscous,
+                             viscous_work=self.viscous_work)
             self.history.append(rec)
             log.info("step %4d  t=%.5f  dt=%.3g  it=%2d  |R|/ref: %s", rec.step, t_new, dt, its,
                      " ".join(f"{r:.1e}" for r in res))
@@ -364,7 +389,8 @@ class Solver:
     def checkpoint(self) -> dict:
         """Everything needed to resume from the last converged step."""
         out = {"u": self.u, "du_last": self.du_last, "dt_last": self.dt_last, "t": self.t,
-               "dt": self.dt, "step": self.step, "total_iterations": self.total_iterations}
+               "dt": self.dt, "step": self.step, "total_iterations": self.total_iterations,
+               "viscous_work": self.viscous_work}
         for k, v in vars(self.state).items():
             out[f"state.{k}"] = v
         for term in self.problem.terms:
@@ -379,6 +405,7 @@ class Solver:
             setattr(self, k, float(data[k]))
         self.step = int(data["step"])
         self.total_iterations = int(data["total_iterations"])
+        self.viscous_work = float(data.get("viscous_work", 0.0))
         self.state = MaterialState(**{k: np.array(data[f"state.{k}"]) for k in vars(self.state)})
         for term in self.problem.terms:
             prefix = f"{term.name}."

@@ -311,6 +311,9 @@ SOLVER_KEYS = {
     "linear_solver": Key(Choice("auto", "superlu", "pardiso"), "auto",
                          "sparse LU solver (the tangent is non-symmetric)"),
     "line_search": Key(Boolean(), True, "backtracking line search in Newton"),
+    "stabilization": Key(Number(ge=0.0), 0.0, "viscous stabilization factor zeta "
+                         "(0: off): pseudo-viscous force zeta (E0/L^2) M du/dt for cases "
+                         "that lose stability locally; changes the answer, reported"),
 }
 
 
@@ -322,6 +325,7 @@ class Solver:
     max_iter: int = 25
     linear_solver: str = "auto"
     line_search: bool = True
+    stabilization: float = 0.0
 
 
 CONTACT_KEYS = {
