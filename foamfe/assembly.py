@@ -123,30 +123,64 @@ class PointOperator:
 class Assembly:
     """Global vectors and matrices over several point operators, one fixed pattern.
 
+    The pattern is built on the nodes: node I couples to node J when both lie in the
+    row of one group (cell, facet); every coupled node pair gives the 2 x 2 DOF block
+    (2I + a, 2J + b). The CSR positions of the four entries of each block are fixed
+    arithmetic in the node pattern (row 2I + a of the DOF matrix holds, in column
+    order, the pairs (2J, 2J + 1) of the deg(I) neighbours J of I):
+
+    .. math:: \\mathrm{pos}(2I + a, 2J + b) = 4 p_I + 2 a\\, \\deg I + 2 r_{IJ} + b,
+
+    with :math:`p_I` the node pattern's row pointer and :math:`r_{IJ}` the rank of J
+    in row I. Sorting the node pairs (a quarter of the DOF pairs) builds the pattern;
+    each local matrix entry keeps its CSR position, so ``matrix`` is one bincount.
+
     Parameters
     ----------
-    ndofs : number of global DOFs.
+    ndofs : number of global DOFs (2 per node).
     operators : name -> PointOperator; each contributes on its own DOF blocks.
     """
 
     def __init__(self, ndofs: int, operators: dict[str, PointOperator]):
         self.ndofs = ndofs
         self.operators = operators
+        nn = (ndofs + 1) // 2
         keys = {}
-        # (row, col) keys: int32 when they fit, which halves the sort of the EFG pattern
-        key_type = np.int32 if ndofs * ndofs < 2**31 else np.int64
+        # node-pair keys: int32 when they fit (a quarter of the DOF pairs to sort)
+        key_type = np.int32 if nn * nn < 2**31 else np.int64
         for name, op in operators.items():
-            d = op.dofs.astype(key_type)
-            keys[name] = (d[:, :, None] * key_type(ndofs) + d[:, None, :]).ravel()
+            rows = (op.dofs[:, 0::2] // 2).astype(key_type)  # (ngroups, k) node ids
+            keys[name] = (rows[:, :, None] * key_type(nn) + rows[:, None, :]).ravel()
         uniq, inverse = np.unique(np.concatenate(list(keys.values())), return_inverse=True)
-        idx_type = np.int32 if len(uniq) < 2**31 else np.int64
-        inverse = inverse.astype(idx_type)
+        I, J = np.divmod(uniq.astype(np.int64), nn)
+        deg = np.bincount(I, minlength=nn)
+        nptr = np.concatenate([[0], np.cumsum(deg)])
+        self.nnz = 4 * len(uniq)
+        idx_type = np.int32 if self.nnz < 2**31 else np.int64
+        base = (4 * nptr[I] + 2 * (np.arange(len(uniq)) - nptr[I])).astype(idx_type)
+        second = base + (2 * deg[I]).astype(idx_type)
+        pos = (base, base + 1, second, second + 1)   # blocks (a, b) = 00, 01, 10, 11
+        indptr = np.empty(2 * nn + 1, dtype=np.int64)
+        indptr[0:-1:2] = 4 * nptr[:-1]
+        indptr[1::2] = 4 * nptr[:-1] + 2 * deg
+        indptr[-1] = self.nnz
+        self.indptr = indptr[: ndofs + 1]
+        self.indices = np.empty(self.nnz, dtype=idx_type)
+        for ab, p in enumerate(pos):
+            self.indices[p] = 2 * J + ab % 2
+        # CSR position of every local matrix entry (group, i, a, j, b); bincount wants
+        # intp indices, so small maps are stored as intp (no conversion per call)
+        total = sum(4 * len(k) for k in keys.values())
+        map_type = np.intp if total <= 2**23 else idx_type
         bounds = np.cumsum([0] + [len(k) for k in keys.values()])
-        self._maps = {name: inverse[a:b] for name, a, b in zip(keys, bounds[:-1], bounds[1:])}
-        rows, cols = np.divmod(uniq.astype(np.int64), ndofs)
-        self.indptr = np.concatenate([[0], np.cumsum(np.bincount(rows, minlength=ndofs))])
-        self.indices = cols.astype(idx_type)
-        self.nnz = len(uniq)
+        self._maps = {}
+        for (name, op), lo, hi in zip(operators.items(), bounds[:-1], bounds[1:]):
+            G, m = op.dofs.shape
+            node_pos = inverse[lo:hi].reshape(G, m // 2, m // 2)
+            where = np.empty((G, m // 2, 2, m // 2, 2), dtype=map_type)
+            for ab, p in enumerate(pos):
+                where[:, :, ab // 2, :, ab % 2] = p[node_pos]
+            self._maps[name] = where.ravel()
 
     def vector(self, contributions: dict[str, np.ndarray]) -> np.ndarray:
         """Global vector :math:`\\sum_p w_p D_p^T s_p` from point values s (n, c)."""

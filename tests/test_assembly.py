@@ -1,0 +1,90 @@
+"""The fixed-pattern Assembly against a plain COO reference assembly.
+
+The reference sums every local entry w_p D_p^T C_p D_p at its (row, col) DOF pair with
+scipy's COO -> CSR conversion (duplicates summed), for point sets whose groups mix
+padded (repeated) node ids, overlapping rows and several operators, as EFG produces.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import scipy.sparse as sp
+
+from foamfe.assembly import Assembly, PointOperator
+from foamfe.points import PointSet
+
+
+def _point_set(rng, nnodes: int, groups: int, group: int, k: int, pad: bool) -> PointSet:
+    """Random groups of ``group`` points sharing rows of k node ids (ascending; with
+    ``pad`` the tail of some rows repeats the first id, with zero shape values there)."""
+    rows = np.array([np.sort(rng.choice(nnodes, k, replace=False)) for _ in range(groups)])
+    N = rng.standard_normal((groups, k))
+    if pad:
+        cut = rng.integers(k // 2, k + 1, groups)
+        for g, c in enumerate(cut):
+            rows[g, c:] = rows[g, 0]
+            N[g, c:] = 0.0
+    n = groups * group
+    nodes = np.repeat(rows, group, axis=0)
+    mask = (np.repeat(N, group, axis=0) != 0)
+    shape = rng.standard_normal((3, n, k)) * mask
+    R = rng.uniform(0.5, 2.0, n)
+    return PointSet(R, rng.uniform(0, 1, n), rng.uniform(0.1, 1.0, n), nodes, shape[0],
+                    shape[1], shape[2], np.repeat(np.arange(groups), group), group=group)
+
+
+def _reference(ndofs: int, ops: dict, C: dict) -> sp.csr_matrix:
+    rows, cols, vals = [], [], []
+    for name, op in ops.items():
+        pts = op.points
+        dofs = np.repeat(op.dofs, op.group, axis=0)  # (n, 2k) DOFs of each point
+        Kp = np.einsum("pca,pcd,pdb->pab", op.D_test, C[name] * pts.weight[:, None, None], op.D)
+        rows.append(np.repeat(dofs[:, :, None], dofs.shape[1], axis=2).ravel())
+        cols.append(np.repeat(dofs[:, None, :], dofs.shape[1], axis=1).ravel())
+        vals.append(Kp.ravel())
+    K = sp.coo_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
+                      shape=(ndofs, ndofs)).tocsr()
+    K.sum_duplicates()
+    return K
+
+
+@pytest.mark.parametrize("pad", [False, True])
+def test_matrix_and_pattern_match_coo_reference(pad):
+    rng = np.random.default_rng(3)
+    nnodes = 40
+    vol = _point_set(rng, nnodes, groups=25, group=7, k=9, pad=pad)
+    edge = _point_set(rng, nnodes, groups=6, group=3, k=5, pad=pad)
+    ops = {"volume": PointOperator.deformation_gradient(vol),
+           "edge": PointOperator.displacement(edge)}
+    C = {"volume": rng.standard_normal((vol.size, 5, 5)),   # non-symmetric, as the foam's
+         "edge": rng.standard_normal((edge.size, 2, 2))}
+    a = Assembly(2 * nnodes, ops)
+    K = a.matrix(C)
+    ref = _reference(2 * nnodes, ops, C)
+    # the pattern is the set of DOF pairs of a common row, each column once, sorted
+    pairs = set()
+    for op in ops.values():
+        for d in op.dofs:
+            pairs.update((int(i), int(j)) for i in d for j in d)
+    assert a.nnz == len(pairs) == K.nnz
+    assert K.has_sorted_indices
+    Kc = K.tocoo()
+    assert set(zip(Kc.row.tolist(), Kc.col.tolist())) == pairs
+    assert np.allclose(K.toarray(), ref.toarray(), rtol=1e-13, atol=1e-13 * abs(ref).max())
+
+
+def test_matrix_skips_inactive_groups_and_vector_matches():
+    rng = np.random.default_rng(5)
+    nnodes = 30
+    edge = _point_set(rng, nnodes, groups=8, group=3, k=4, pad=True)
+    ops = {"edge": PointOperator.displacement(edge)}
+    C = rng.standard_normal((edge.size, 2, 2))
+    C[: 3 * 5] = 0.0                     # the first five groups inactive (no contact)
+    a = Assembly(2 * nnodes, ops)
+    ref = _reference(2 * nnodes, ops, {"edge": C})
+    assert np.allclose(a.matrix({"edge": C}).toarray(), ref.toarray(), rtol=1e-13, atol=1e-14)
+    s = rng.standard_normal((edge.size, 2))
+    dofs = np.repeat(ops["edge"].dofs, 3, axis=0)
+    f = np.einsum("pca,pc->pa", ops["edge"].D_test, s * edge.weight[:, None])
+    assert np.allclose(a.vector({"edge": s}), np.bincount(dofs.ravel(), f.ravel(), 2 * nnodes))
