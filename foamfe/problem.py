@@ -22,7 +22,7 @@ def solver_settings(case) -> SolverSettings:
                           cutback=lo.cutback, tol=so.tol, max_iter=so.max_iter,
                           line_search=so.line_search, linear_solver=so.linear_solver,
                           max_augmentations=co.max_augmentations,
-                          stabilization=so.stabilization)
+                          stabilization_adaptive=so.stabilization_adaptive)
 
 
 def body_size(disc: Discretization) -> float:

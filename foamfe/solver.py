@@ -43,7 +43,7 @@ class SolverSettings:
     line_search: bool = True
     linear_solver: str = "auto"
     max_augmentations: int = 20
-    stabilization: float = 0.0  # viscous stabilization factor zeta (0: off), see Problem
+    stabilization_adaptive: bool = True  # Problem.damping only after repeated failures
 
 
 class StepFailed(Exception):
@@ -139,6 +139,10 @@ class Solver:
         self.f_int = np.zeros(self.ndofs)
         self.history: list[StepRecord] = []
         self.viscous = self.viscous_work = 0.0
+        # share of Problem.damping in use: adaptive stabilization switches it on after
+        # STABILIZE_AFTER failed attempts of a step, halves it after each easy step and
+        # switches it off below 1/64
+        self.damping_scale = 0.0 if settings.stabilization_adaptive else 1.0
         if problem.damping is not None:  # CSR positions of the diagonal, for c / dt
             a = self.assembly
             rows = np.repeat(np.arange(self.ndofs), np.diff(a.indptr))
@@ -181,13 +185,18 @@ class Solver:
         f_ext = self.assembly.vector(vectors)  # what the boundary terms apply, as -forces
         R = f_int + f_ext
         K = self.assembly.matrix(matrices)
-        c, dt = self.problem.damping, t - self.t
+        c, dt = self._damping, t - self.t
         if c is not None and dt > 0:  # pseudo-viscous stabilization (off in the predictor)
             R += c * (u - self.u) / dt
             K.data[self._diagonal] += c / dt
         ref = max(np.linalg.norm(f_int[self.problem.fixed_dofs]), np.linalg.norm(f_ext),
                   self._force_floor)
         return R, K, upd, ref, f_int
+
+    @property
+    def _damping(self) -> np.ndarray | None:
+        c = self.problem.damping
+        return None if c is None or self.damping_scale == 0 else self.damping_scale * c
 
     @functools.cached_property
     def _force_floor(self) -> float:
@@ -225,6 +234,10 @@ class Solver:
         if best is None:
             raise StepFailed("line search: no trial point could be evaluated")
         return best[1], best[2]
+
+    #: consecutive failed attempts of a step after which adaptive stabilization engages
+    #: (one or two cutbacks are ordinary; a third means the path is hard to follow)
+    STABILIZE_AFTER = 3
 
     #: halvings tried by the line search (alpha down to 1/32)
     LS_TRIALS = 6
@@ -329,8 +342,9 @@ class Solver:
         return u
 
     def _commit(self, u, upd, f_int, dt):
-        if self.problem.damping is not None:
-            f_visc = self.problem.damping * (u - self.u) / dt
+        self.viscous = 0.0
+        if self._damping is not None:
+            f_visc = self._damping * (u - self.u) / dt
             self.viscous_work += float(f_visc @ (u - self.u))
             self.viscous = np.linalg.norm(f_visc[self.free]) / max(np.linalg.norm(f_int),
                                                                     self._force_floor)
@@ -347,6 +361,7 @@ class Solver:
         "finished" or "stopped"; the state up to the last converged step is kept."""
         s = self.settings
         outputs = np.linspace(0.0, 1.0, s.outputs + 1)[1:]
+        failures = 0  # consecutive failed attempts of the current step
         while self.t < 1.0 - 1e-12:
             if self.step >= s.max_steps:
                 return "stopped", f"max_steps = {s.max_steps} reached at t = {self.t:.6g}"
@@ -358,6 +373,9 @@ class Solver:
             except StepFailed as err:
                 for term in self.problem.terms:
                     term.rollback()
+                failures += 1
+                if self.problem.damping is not None and failures >= self.STABILIZE_AFTER:
+                    self.damping_scale = 1.0  # retry stabilized (and smaller)
                 if not s.adaptive or dt * s.cutback < s.min_step:
                     return "stopped", (f"step {self.step + 1} at t = {t_new:.6g} "
                                        f"(dt = {dt:.3g}) failed: {err}")
@@ -365,6 +383,7 @@ class Solver:
                          self.step + 1, t_new, dt, err)
                 self.dt = dt * s.cutback
                 continue
+            failures = 0
             self._commit(u, upd, f_int, dt)
             self.t = t_new
             self.step += 1
@@ -379,6 +398,9 @@ class Solver:
                      " ".join(f"{r:.1e}" for r in res))
             if callback:
                 callback(rec)
+            if s.stabilization_adaptive and its <= s.easy_iterations and self.damping_scale:
+                self.damping_scale = 0.5 * self.damping_scale if self.damping_scale > 1 / 64 \
+                    else 0.0
             if s.adaptive and its <= s.easy_iterations:
                 self.dt = dt * s.growth
             elif s.adaptive:
@@ -390,7 +412,7 @@ class Solver:
         """Everything needed to resume from the last converged step."""
         out = {"u": self.u, "du_last": self.du_last, "dt_last": self.dt_last, "t": self.t,
                "dt": self.dt, "step": self.step, "total_iterations": self.total_iterations,
-               "viscous_work": self.viscous_work}
+               "viscous_work": self.viscous_work, "damping_scale": self.damping_scale}
         for k, v in vars(self.state).items():
             out[f"state.{k}"] = v
         for term in self.problem.terms:
@@ -406,6 +428,7 @@ class Solver:
         self.step = int(data["step"])
         self.total_iterations = int(data["total_iterations"])
         self.viscous_work = float(data.get("viscous_work", 0.0))
+        self.damping_scale = float(data.get("damping_scale", self.damping_scale))
         self.state = MaterialState(**{k: np.array(data[f"state.{k}"]) for k in vars(self.state)})
         for term in self.problem.terms:
             prefix = f"{term.name}."

@@ -38,7 +38,8 @@ def test_damping_is_a_positive_lumped_volume_matrix(method):
 
 def _forces(zeta: float):
     case = load_case(CASE, overrides=["contact.tol_gap=1e-7", "loading.adaptive=false",
-                                      "loading.steps=40", f"solver.stabilization={zeta}"])
+                                      "loading.steps=40", f"solver.stabilization={zeta}",
+                                      "solver.stabilization_adaptive=false"])
     mesh = build_mesh(case)
     problem = build_problem(case, fem_discretization(mesh), build_material(case))
     solver = Solver(problem, solver_settings(case))
@@ -60,3 +61,17 @@ def test_viscous_force_on_homogeneous_compression_matches_the_bar_solution():
     np.testing.assert_allclose((f1 - f0)[plastic], predicted, rtol=0.02)
     assert (f1 - f0)[-1] / f0[-1] < 0.01  # zeta = 1e-3 costs < 1 % of the force here
     assert 0 < solver.history[-1].viscous < 0.01 and solver.viscous_work > 0
+
+
+def test_adaptive_stabilization_stays_off_while_steps_converge():
+    """Adaptive (the default) applies the damping only after a failed step: on a run that
+    never fails the answer is exactly the unstabilized one."""
+    case = load_case(CASE, overrides=["solver.stabilization=0.05"])
+    problem = build_problem(case, fem_discretization(build_mesh(case)), build_material(case))
+    solver = Solver(problem, solver_settings(case))
+    assert solver.run()[0] == "finished"
+    plain = Solver(build_problem(load_case(CASE), fem_discretization(build_mesh(case)),
+                                 build_material(case)), solver_settings(case))
+    assert plain.run()[0] == "finished"
+    assert [r.force for r in solver.history] == [r.force for r in plain.history]
+    assert solver.viscous_work == 0.0 and solver.damping_scale == 0.0

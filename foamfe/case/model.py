@@ -314,6 +314,9 @@ SOLVER_KEYS = {
     "stabilization": Key(Number(ge=0.0), 0.0, "viscous stabilization factor zeta "
                          "(0: off): pseudo-viscous force zeta (E0/L^2) M du/dt for cases "
                          "that lose stability locally; changes the answer, reported"),
+    "stabilization_adaptive": Key(Boolean(), True, "apply the stabilization only after "
+                                  "three failed attempts of a step, halving it after each "
+                                  "easy step"),
 }
 
 
@@ -326,6 +329,7 @@ class Solver:
     linear_solver: str = "auto"
     line_search: bool = True
     stabilization: float = 0.0
+    stabilization_adaptive: bool = True
 
 
 CONTACT_KEYS = {
