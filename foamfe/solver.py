@@ -235,6 +235,13 @@ class Solver:
             raise StepFailed("line search: no trial point could be evaluated")
         return best[1], best[2]
 
+    def _largest_residual(self, R: np.ndarray) -> str:
+        """Where the failed solve left the largest residual (the "where" of a stop)."""
+        dof = int(self.free[np.argmax(np.abs(R[self.free]))])
+        X = self.problem.disc.mesh.nodes[dof // 2]
+        return (f"largest residual {R[dof]:.3g} N in u_{'rz'[dof % 2]} of node {dof // 2} "
+                f"(R = {X[0]:.4g}, Z = {X[1]:.4g})")
+
     #: consecutive failed attempts of a step after which adaptive stabilization engages
     #: (one or two cutbacks are ordinary; a third means the path is hard to follow)
     STABILIZE_AFTER = 3
@@ -274,7 +281,8 @@ class Solver:
             if it == s.max_iter:
                 break
             if it > 3 and residuals[-1] > 1e3 * residuals[0]:
-                raise StepFailed(f"Newton diverged (|R|/ref = {residuals[-1]:.3g})")
+                raise StepFailed(f"Newton diverged (|R|/ref = {residuals[-1]:.3g}; "
+                                 f"{self._largest_residual(R)})")
             if residuals[-1] < 0.5 * best:
                 best, best_it = residuals[-1], it
             if residuals[-1] <= min(residuals):
@@ -286,7 +294,8 @@ class Solver:
                     residuals.append(kept[3])
                     return kept[0], kept[1], kept[2], it, residuals
                 raise StepFailed(f"Newton stagnated at |R|/ref = {residuals[-1]:.3g} "
-                                 f"(best {best:.3g}, tol {s.tol:g}) after {it} iterations")
+                                 f"(best {best:.3g}, tol {s.tol:g}) after {it} iterations; "
+                                 f"{self._largest_residual(R)}")
             Kff = self._free_part(K)
             try:
                 du = np.zeros_like(u)
@@ -301,7 +310,8 @@ class Solver:
             R, K, upd, ref, f_int = trial
             log.debug("    it %2d  |R|/ref %.3e  alpha %.3f", it + 1, rn / ref, alpha)
         raise StepFailed(f"Newton did not converge in {s.max_iter} iterations "
-                         f"(|R|/ref = {residuals[-1]:.3g}, tol {s.tol:g})")
+                         f"(|R|/ref = {residuals[-1]:.3g}, tol {s.tol:g}; "
+                         f"{self._largest_residual(R)})")
 
     # --- one load step --------------------------------------------------------------
     def _try_step(self, t_new: float, dt: float):
@@ -374,7 +384,9 @@ class Solver:
                 for term in self.problem.terms:
                     term.rollback()
                 failures += 1
-                if self.problem.damping is not None and failures >= self.STABILIZE_AFTER:
+                if (self.problem.damping is not None and failures >= self.STABILIZE_AFTER
+                        and self.damping_scale < 1.0):
+                    log.info("    %d failed attempts: viscous stabilization on", failures)
                     self.damping_scale = 1.0  # retry stabilized (and smaller)
                 if not s.adaptive or dt * s.cutback < s.min_step:
                     return "stopped", (f"step {self.step + 1} at t = {t_new:.6g} "

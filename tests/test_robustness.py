@@ -118,6 +118,7 @@ def test_no_converged_step_exit_1_and_clean_files(tmp_path):
     assert len(rows) == 0
     assert "step 1 at t = 0.05" in summary["reason"]
     assert "Newton did not converge in 1 iterations" in summary["reason"]
+    assert re.search(r"largest residual \S+ N in u_[rz] of node \d+ \(R = ", summary["reason"])
 
 
 # ----------------------------------------------------------------- interruption
