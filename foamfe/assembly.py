@@ -13,6 +13,8 @@ global matrix, whose sparsity pattern :class:`Assembly` computes once.
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 import scipy.sparse as sp
 
@@ -110,8 +112,58 @@ class PointOperator:
         v = np.einsum("pcd,pc->pd", self.D_test[p], ws)
         return v.reshape(-1, self.group, v.shape[1]).sum(axis=1)
 
+    @functools.cached_property
+    def _split(self):
+        """Compact operators per displacement direction a (u_r: a = 0, u_z: a = 1).
+
+        Column 2i + a of D acts on u_a of node i, and only some rows of D touch each
+        direction (for F: rows RR, RZ, TT on u_r; ZR, ZZ on u_z), so
+        :math:`K_{ab} = \\sum_p T_{a,p}^T (w C_p)_{[rows_a, rows_b]} G_{b,p}` with the
+        non-zero rows only: half the work of the interleaved product. Returns
+        ((rows_a, G_a (n, n_a, k)) for a = 0, 1) for the trial operator and
+        ((rows_a, T_a (ngroups, k, group n_a)) ...) for the test operator, each T_a
+        stacking the group's points along its last axis.
+        """
+        n, _, m = self.D.shape
+        k, G = m // 2, n // self.group
+        trial, test = [], []
+        for a in range(2):
+            Da = self.D[:, :, a::2]
+            rows = np.flatnonzero(np.any(Da != 0, axis=(0, 2)))
+            trial.append((rows, np.ascontiguousarray(Da[:, rows])))
+            Ta = self.D_test[:, :, a::2]
+            rows_t = np.flatnonzero(np.any(Ta != 0, axis=(0, 2)))
+            Tt = Ta[:, rows_t].reshape(G, self.group, len(rows_t), k).transpose(0, 3, 1, 2)
+            test.append((rows_t, np.ascontiguousarray(Tt).reshape(G, k, -1)))
+        return trial, test
+
+    def local_blocks(self, C: np.ndarray, groups: np.ndarray | None = None) -> np.ndarray:
+        """(2, 2, ngroups, k, k) group sums of w D^T C D, split by direction:
+        ``out[a, b, g, i, j]`` couples u_a of node i to u_b of node j of group g's row.
+
+        .. math:: K_{ab} = \\sum_{p \\in g} T_{a,p}^T\\, (w_p C_p)_{[rows_a, rows_b]}\\, G_{b,p}
+        """
+        p = self._points(groups)
+        trial, test = self._split
+        wC = C[p] * self.points.weight[p, None, None]
+        k = self.D.shape[2] // 2
+        ng = len(self.dofs) if groups is None else len(groups)
+        out = np.empty((2, 2, ng, k, k))
+        for b, (rows_b, Gb) in enumerate(trial):
+            Gbp = Gb[p]
+            for a, (rows_a, Ta) in enumerate(test):
+                if len(rows_a) == 0 or len(rows_b) == 0:
+                    out[a, b] = 0.0
+                    continue
+                X = np.matmul(wC[:, rows_a[:, None], rows_b], Gbp)    # (n, n_a, k)
+                np.matmul(Ta if groups is None else Ta[groups], X.reshape(ng, -1, k),
+                          out=out[a, b])
+        return out
+
     def local_matrix(self, C: np.ndarray, groups: np.ndarray | None = None) -> np.ndarray:
-        """(ngroups, 2k, 2k) group sums of w D^T C D for point matrices C (n, c, c)."""
+        """(ngroups, 2k, 2k) group sums of w D^T C D for point matrices C (n, c, c),
+        local DOFs interleaved as in ``dofs`` (one product over all rows: cheaper than
+        :meth:`local_blocks` for short rows such as the FEM's k = 6)."""
         p = self._points(groups)
         D = self.D[p]
         n, c, m = D.shape
@@ -133,7 +185,8 @@ class Assembly:
 
     with :math:`p_I` the node pattern's row pointer and :math:`r_{IJ}` the rank of J
     in row I. Sorting the node pairs (a quarter of the DOF pairs) builds the pattern;
-    each local matrix entry keeps its CSR position, so ``matrix`` is one bincount.
+    each entry of :meth:`PointOperator.local_blocks` keeps its CSR position, so
+    ``matrix`` is one sparse product (or one bincount) per operator.
 
     Parameters
     ----------
@@ -168,19 +221,49 @@ class Assembly:
         self.indices = np.empty(self.nnz, dtype=idx_type)
         for ab, p in enumerate(pos):
             self.indices[p] = 2 * J + ab % 2
-        # CSR position of every local matrix entry (group, i, a, j, b); bincount wants
-        # intp indices, so small maps are stored as intp (no conversion per call)
+        # CSR position of every local entry: (a, b, group, i, j) for operators with long
+        # rows (local_blocks), (group, i, a, j, b) for short ones (local_matrix); bincount
+        # wants intp indices, so small maps are stored as intp (no conversion per call)
         total = sum(4 * len(k) for k in keys.values())
         map_type = np.intp if total <= 2**23 else idx_type
         bounds = np.cumsum([0] + [len(k) for k in keys.values()])
-        self._maps = {}
+        self._maps, self._blocks = {}, {}
         for (name, op), lo, hi in zip(operators.items(), bounds[:-1], bounds[1:]):
             G, m = op.dofs.shape
-            node_pos = inverse[lo:hi].reshape(G, m // 2, m // 2)
-            where = np.empty((G, m // 2, 2, m // 2, 2), dtype=map_type)
-            for ab, p in enumerate(pos):
-                where[:, :, ab // 2, :, ab % 2] = p[node_pos]
+            node_pos = inverse[lo:hi]
+            self._blocks[name] = blocks = m // 2 >= self.BLOCKS_MIN_ROW
+            if blocks:
+                where = np.empty((4, hi - lo), dtype=map_type)
+                for ab, p in enumerate(pos):
+                    where[ab] = p[node_pos]
+            else:
+                node_pos = node_pos.reshape(G, m // 2, m // 2)
+                where = np.empty((G, m // 2, 2, m // 2, 2), dtype=map_type)
+                for ab, p in enumerate(pos):
+                    where[:, :, ab // 2, :, ab % 2] = p[node_pos]
             self._maps[name] = where.ravel()
+        self._scatter: dict[str, sp.csr_matrix | None] = {}
+
+    #: shortest row (nodes per group) assembled by direction blocks (measured: EFG rows
+    #: of 30-60 nodes gain 1.3-1.8x, FEM rows of 6 lose 1.4x to the per-block overhead)
+    BLOCKS_MIN_ROW = 12
+
+    #: largest number of local entries scattered by a sparse matrix-vector product
+    #: (12 bytes per entry kept; faster than bincount, whose scatter misses cache)
+    SPARSE_SCATTER_MAX = 2**24
+
+    def _scatter_matrix(self, name: str) -> sp.csr_matrix | None:
+        """S (nnz, entries) with one 1 per column at the entry's CSR position, so that
+        the matrix data are :math:`S v` (rows gather their entries: no write
+        conflicts); None for maps too large to keep twice."""
+        if name not in self._scatter:
+            where = self._maps[name]
+            S = None
+            if len(where) <= self.SPARSE_SCATTER_MAX:
+                S = sp.csc_matrix((np.ones(len(where)), where, np.arange(len(where) + 1)),
+                                  shape=(self.nnz, len(where))).tocsr()
+            self._scatter[name] = S
+        return self._scatter[name]
 
     def vector(self, contributions: dict[str, np.ndarray]) -> np.ndarray:
         """Global vector :math:`\\sum_p w_p D_p^T s_p` from point values s (n, c)."""
@@ -199,10 +282,16 @@ class Assembly:
         for name, C in contributions.items():
             op = self.operators[name]
             groups = op.active_groups(C)
-            where = self._maps[name] if groups is None else \
-                self._maps[name].reshape(len(op.dofs), -1)[groups]
-            if where.size:
-                data += np.bincount(where.ravel(), op.local_matrix(C, groups).ravel(), self.nnz)
+            local = op.local_blocks if self._blocks[name] else op.local_matrix
+            if groups is None:
+                values = local(C).ravel()
+                S = self._scatter_matrix(name)
+                data += S @ values if S is not None else np.bincount(self._maps[name], values,
+                                                                       self.nnz)
+            elif groups.size:
+                where = self._maps[name].reshape(4 if self._blocks[name] else 1, len(op.dofs),
+                                                 -1)[:, groups]
+                data += np.bincount(where.ravel(), local(C, groups).ravel(), self.nnz)
         return sp.csr_matrix((data, self.indices, self.indptr), shape=(self.ndofs,) * 2)
 
 

@@ -4,6 +4,7 @@ non-associated and friction is non-symmetric)."""
 from __future__ import annotations
 
 import logging
+import os
 
 import numpy as np
 import scipy.sparse as sp
@@ -18,6 +19,25 @@ def pardiso_available() -> bool:
     except Exception:
         return False
     return True
+
+
+def _new_pardiso_solver():
+    """A pypardiso solver for real non-symmetric matrices (mtype 11).
+
+    pypardiso locates mkl_rt anew for every solver (``find_library`` and a recursive
+    glob of the environment: 0.35 s measured here); the library its module-level
+    solver already loaded is passed on through ``PYPARDISO_MKL_RT`` instead.
+    """
+    import pypardiso
+
+    path = getattr(getattr(pypardiso.ps, "libmkl", None), "_name", None)
+    if path is None or "PYPARDISO_MKL_RT" in os.environ:
+        return pypardiso.PyPardisoSolver(mtype=11)
+    os.environ["PYPARDISO_MKL_RT"] = path
+    try:
+        return pypardiso.PyPardisoSolver(mtype=11)
+    finally:
+        del os.environ["PYPARDISO_MKL_RT"]
 
 
 class LinearSolver:
@@ -54,11 +74,10 @@ class LinearSolver:
         """Pardiso with the symbolic analysis (ordering, fill-in) done once per sparsity
         pattern: Newton's tangents share one pattern, so later solves only refactorize
         numerically (phase 23)."""
-        import pypardiso
         from pypardiso.pardiso_wrapper import PyPardisoError
 
         if self._pardiso is None:
-            self._pardiso = pypardiso.PyPardisoSolver(mtype=11)  # real non-symmetric
+            self._pardiso = _new_pardiso_solver()
         ps = self._pardiso
         ps._check_A(K)
         b = ps._check_b(K, b)

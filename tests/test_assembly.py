@@ -49,8 +49,17 @@ def _reference(ndofs: int, ops: dict, C: dict) -> sp.csr_matrix:
     return K
 
 
+@pytest.fixture(params=[(1, 2**24), (1, 0), (10**6, 2**24), (10**6, 0)],
+                ids=["blocks-sparse", "blocks-bincount", "interleaved-sparse",
+                     "interleaved-bincount"])
+def paths(request, monkeypatch):
+    """Both local layouts (direction blocks / interleaved) and both scatters."""
+    monkeypatch.setattr(Assembly, "BLOCKS_MIN_ROW", request.param[0])
+    monkeypatch.setattr(Assembly, "SPARSE_SCATTER_MAX", request.param[1])
+
+
 @pytest.mark.parametrize("pad", [False, True])
-def test_matrix_and_pattern_match_coo_reference(pad):
+def test_matrix_and_pattern_match_coo_reference(pad, paths):
     rng = np.random.default_rng(3)
     nnodes = 40
     vol = _point_set(rng, nnodes, groups=25, group=7, k=9, pad=pad)
@@ -74,7 +83,7 @@ def test_matrix_and_pattern_match_coo_reference(pad):
     assert np.allclose(K.toarray(), ref.toarray(), rtol=1e-13, atol=1e-13 * abs(ref).max())
 
 
-def test_matrix_skips_inactive_groups_and_vector_matches():
+def test_matrix_skips_inactive_groups_and_vector_matches(paths):
     rng = np.random.default_rng(5)
     nnodes = 30
     edge = _point_set(rng, nnodes, groups=8, group=3, k=4, pad=True)
@@ -88,3 +97,19 @@ def test_matrix_skips_inactive_groups_and_vector_matches():
     dofs = np.repeat(ops["edge"].dofs, 3, axis=0)
     f = np.einsum("pca,pc->pa", ops["edge"].D_test, s * edge.weight[:, None])
     assert np.allclose(a.vector({"edge": s}), np.bincount(dofs.ravel(), f.ravel(), 2 * nnodes))
+
+
+def test_local_blocks_are_the_interleaved_local_matrix():
+    """Petrov-Galerkin (D_test != D) and the EFG-like long rows: both layouts agree."""
+    rng = np.random.default_rng(8)
+    vol = _point_set(rng, 60, groups=5, group=7, k=20, pad=True)
+    op = PointOperator.deformation_gradient(vol)
+    op_pg = PointOperator(vol, op.D, op.offset, D_test=op.D + 0.1 * rng.standard_normal(op.D.shape))
+    C = rng.standard_normal((vol.size, 5, 5))
+    for o in (op, op_pg):
+        Kl = o.local_matrix(C)
+        Kb = o.local_blocks(C).transpose(2, 3, 0, 4, 1).reshape(Kl.shape)
+        assert np.allclose(Kb, Kl, rtol=1e-13, atol=1e-13 * np.abs(Kl).max())
+        groups = np.array([1, 3])
+        assert np.allclose(o.local_blocks(C, groups), o.local_blocks(C)[:, :, groups],
+                           rtol=1e-13, atol=1e-13 * np.abs(Kl).max())

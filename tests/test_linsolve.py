@@ -1,0 +1,59 @@
+"""LinearSolver: correct solutions with pardiso's analysis reused across values,
+re-analysis on a new pattern, singular matrices reported, and cheap solver creation."""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+import pytest
+import scipy.sparse as sp
+
+from foamfe.linsolve import LinearSolver, pardiso_available
+
+KINDS = ["superlu"] + (["pardiso"] if pardiso_available() else [])
+
+
+def _matrix(rng, n: int, density: float = 0.05) -> sp.csr_matrix:
+    """A non-symmetric, diagonally dominant sparse matrix (non-singular)."""
+    A = sp.random(n, n, density=density, random_state=rng, format="csr")
+    A = A + sp.diags(np.abs(A).sum(axis=1).A1 + 1.0)
+    A.sort_indices()
+    return A.tocsr()
+
+
+@pytest.mark.parametrize("kind", KINDS)
+def test_solves_with_new_values_and_new_pattern(kind):
+    rng = np.random.default_rng(0)
+    solver = LinearSolver(kind)
+    A = _matrix(rng, 200)
+    for _ in range(3):  # same pattern, new values (pardiso: numeric phase only)
+        A.data = rng.uniform(-1, 1, A.nnz)
+        A = A + sp.diags(np.abs(A).sum(axis=1).A1 + 1.0)
+        b = rng.standard_normal(200)
+        x = solver.solve(A.tocsr(), b)
+        assert np.linalg.norm(A @ x - b) <= 1e-10 * np.linalg.norm(b)
+    B = _matrix(rng, 150)  # another size and pattern: a new analysis
+    b = rng.standard_normal(150)
+    assert np.linalg.norm(B @ solver.solve(B, b) - b) <= 1e-10 * np.linalg.norm(b)
+
+
+def test_singular_matrix_raises_superlu():
+    """(Pardiso perturbs tiny pivots and returns a finite vector here: not detected.)"""
+    A = sp.csr_matrix(np.array([[1.0, 2.0, 0.0], [2.0, 4.0, 0.0], [0.0, 0.0, 1.0]]))
+    with pytest.raises(np.linalg.LinAlgError):
+        LinearSolver("superlu").solve(A, np.array([1.0, 0.0, 1.0]))
+
+
+@pytest.mark.skipif(not pardiso_available(), reason="pypardiso not installed")
+def test_pardiso_solver_creation_is_cheap():
+    """Each Solver makes its own LinearSolver; creating the pardiso handle must not
+    search the file system for mkl_rt again (0.35 s each before)."""
+    A = _matrix(np.random.default_rng(1), 50)
+    b = np.ones(50)
+    LinearSolver("pardiso").solve(A, b)  # warm: module import and library load
+    t0 = time.perf_counter()
+    for _ in range(5):
+        x = LinearSolver("pardiso").solve(A, b)
+    assert (time.perf_counter() - t0) / 5 < 0.05
+    assert np.linalg.norm(A @ x - b) <= 1e-10 * np.linalg.norm(b)
