@@ -29,6 +29,12 @@ log = logging.getLogger(__name__)
 #: call overhead, small enough to stay in cache
 CHUNK_ENTRIES = 60_000
 
+#: default VCI correction degree per basis: the least that passes the basis' patch test.
+#: Order 2 for the quadratic basis cuts the L2 error of the Lamé tube about tenfold
+#: (16 x 4: 2.7e-4 -> 2.5e-5) but makes the coarse Hertz contact case stall in Newton
+#: (tests/test_verify_efg.py), so it is opt-in
+VCI_ORDER = {"linear": 0, "quadratic": 1}
+
 
 class EFGStabilityError(ValueError):
     """An integration point has too few neighbours or an ill-conditioned moment matrix."""
@@ -205,7 +211,8 @@ def _check(label: str, points: np.ndarray, count: np.ndarray, cond: np.ndarray,
 
 def efg_discretization(mesh: Mesh6, basis: str = "quadratic", support_factor: float = 1.5,
                        weight: str = "quartic", max_condition: float = 1e12,
-                       return_info: bool = False, integration: str = "gauss"
+                       return_info: bool = False, integration: str = "gauss",
+                       vci_order: int | None = None
                        ) -> Discretization | tuple[Discretization, EFGInfo]:
     """Element-Free Galerkin discretization on the nodes and cells of a TRI6 mesh.
 
@@ -219,6 +226,8 @@ def efg_discretization(mesh: Mesh6, basis: str = "quadratic", support_factor: fl
     return_info : also return an :class:`EFGInfo` with counts and condition numbers.
     integration : "gauss" (plain 7-point rule) or "vci" (the same points with
         variationally consistent test gradients, :mod:`efg.vci`: passes the patch test).
+    vci_order : degree of the VCI correction monomials; default :data:`VCI_ORDER` of
+        the basis.
 
     Returns
     -------
@@ -284,8 +293,8 @@ def efg_discretization(mesh: Mesh6, basis: str = "quadratic", support_factor: fl
              "(row width %d), max cond(A) %.3g", basis, support_factor, len(X),
              vinfo.count.mean(), vinfo.width, vinfo.cond.max())
     if integration == "vci":
-        volume = vci_test_gradients(volume, list(boundary.values()), nodes, radii,
-                                    order=min(degree - 1, 1))
+        order = VCI_ORDER[basis] if vci_order is None else int(vci_order)
+        volume = vci_test_gradients(volume, list(boundary.values()), nodes, radii, order)
     disc = Discretization("efg", mesh, volume, boundary, interpolating=False,
                           node_values=node_values)
     if return_info:

@@ -15,10 +15,14 @@ integration constraints exactly:
 
 (v volume points, b boundary points, w = 2πR dA or 2πR ds), with
 :math:`\\tilde\\nabla\\Phi_I = \\nabla\\Phi_I + \\sum_\\beta c_{I\\beta}\\, q_\\beta(x)` on the
-support of I. ``order`` 0 uses q = 1 (linear patch test), order 1 uses
-q in {1, ξ, η} (quadratic consistency), with ξ, η the coordinates relative to x_I scaled
-by the support radius. The trial gradients stay the MLS ones, so F reproduces
-homogeneous deformations exactly (Petrov-Galerkin).
+support of I. ``order`` n uses the monomials q = ξ^a η^b, a + b <= n (order 0: q = 1,
+the linear patch test; order 1: q in {1, ξ, η}, the quadratic patch test; order 2 adds
+ξ², ξη, η²), with ξ, η the coordinates relative to x_I scaled by the support radius.
+A correction space richer than the basis needs makes the quadrature error smaller for
+smooth non-polynomial stresses (Lamé tube, quadratic basis: the L2 error of u drops
+about tenfold from order 1 to order 2, tests/test_verify_efg.py). The trial
+gradients stay the MLS ones, so F reproduces homogeneous deformations exactly
+(Petrov-Galerkin).
 """
 
 from __future__ import annotations
@@ -29,19 +33,17 @@ from foamfe.points import PointSet
 
 
 def _entries(points: PointSet, nodes: np.ndarray, radii: np.ndarray, order: int):
-    """Support entries (point, slot) of a point set, their node, the test monomials q
-    and their gradients, each (ne, nq)."""
+    """Support entries (point, slot) of a point set, their node, the test monomials
+    :math:`q = \\xi^a \\eta^b` (a + b <= ``order``) and their gradients, each (ne, nq)."""
     pid, slot = np.nonzero(points.N != 0)
     node = points.nodes[pid, slot]
     h = radii[node]
     xi = (points.R[pid] - nodes[node, 0]) / h
     eta = (points.Z[pid] - nodes[node, 1]) / h
-    one, zero = np.ones_like(h), np.zeros_like(h)
-    if order == 0:
-        return pid, slot, node, one[:, None], zero[:, None], zero[:, None]
-    q = np.column_stack([one, xi, eta])
-    q_R = np.column_stack([zero, 1 / h, zero])
-    q_Z = np.column_stack([zero, zero, 1 / h])
+    ex = [(d - b, b) for d in range(order + 1) for b in range(d + 1)]
+    q = np.column_stack([xi**a * eta**b for a, b in ex])
+    q_R = np.column_stack([a * xi**max(a - 1, 0) * eta**b / h for a, b in ex])
+    q_Z = np.column_stack([b * xi**a * eta**max(b - 1, 0) / h for a, b in ex])
     return pid, slot, node, q, q_R, q_Z
 
 
@@ -61,7 +63,7 @@ def vci_test_gradients(volume: PointSet, boundary: list[PointSet], nodes: np.nda
     volume : volume points with the MLS shape functions.
     boundary : point sets covering the whole boundary (all edges).
     nodes : (nn, 2) node coordinates; radii : (nn,) support radii.
-    order : 0 (constant correction) or 1 (linear correction).
+    order : degree n >= 0 of the correction monomials (0 constant, 1 linear, 2 quadratic).
     """
     nn = len(nodes)
     pid, slot, node, q, q_R, q_Z = _entries(volume, nodes, radii, order)

@@ -207,13 +207,38 @@ def test_compression_force_at_every_step(compression):
 
 # ------------------------------------------------------------------- 3. Lamé tube
 
-def _lame(nr: int, nz: int, basis: str = "quadratic"):
+def _lame_solution(case, method: str = "efg", disc: Discretization | None = None):
+    """The odd part in the load of the Lamé response, (u(p) - u(-p)) / 2.
+
+    The reference u_r = a R + b / R is the small-strain solution; the finite-strain
+    response (Hencky, follower pressure) deviates from it at O(p) relative -- the old
+    error floor of FEM, 4.6e-5 at p = 1e-4 MPa and 4.6e-6 at 1e-5 (geometric
+    nonlinearity). The odd part cancels the O(p^2) term of u, leaving O(p^3), about 1e-9
+    relative, so the discretization error shows down to that level on both signs of
+    the load with the same discrete operator. Returns (disc, u, E).
+    """
+    disc, plus = _solve(case, method, disc)
+    p = case.boundary[2].pressure
+    flipped = load_case(VERIFY / "efg_lame_tube.toml",
+                        [f"mesh.divisions={list(case.mesh.divisions)}",
+                         f"efg.basis={case.efg.basis}", f"boundary.2.pressure={-p}"])
+    _, minus = _solve(flipped, method, disc)
+    E = float(plus.problem.material.youngs_modulus(np.array([case.material.rho_rel]))[0])
+    return disc, 0.5 * (plus.u - minus.u), E
+
+
+def _lame(nr: int, nz: int, basis: str = "quadratic", method: str = "efg",
+          vci_order: int | None = None):
     """Relative wall errors of u_h(x_I) and the relative L2 error of u_h on the
-    volume points, ||u_h - u||_L2 / ||u||_L2 with dV = 2 pi R dA."""
+    volume points, ||u_h - u||_L2 / ||u||_L2 with dV = 2 pi R dA, of the odd part
+    of the response (:func:`_lame_solution`)."""
     case = load_case(VERIFY / "efg_lame_tube.toml",
                      [f"mesh.divisions=[{nr},{nz}]", f"efg.basis={basis}"])
-    disc, solver = _solve(case)
-    E = float(solver.problem.material.youngs_modulus(np.array([case.material.rho_rel]))[0])
+    disc = None
+    if vci_order is not None:
+        disc = efg_discretization(build_mesh(case), basis, case.efg.support_factor,
+                                  integration="vci", vci_order=vci_order)
+    disc, u, E = _lame_solution(case, method, disc)
     nu, g = case.material.nu, case.geometry
     ri, ro, p = g.inner_radius, g.outer_radius, case.boundary[2].pressure
     k = p * ri**2 / (E * (ro**2 - ri**2))
@@ -223,23 +248,34 @@ def _lame(nr: int, nz: int, basis: str = "quadratic"):
         return a * R + b / R
 
     mesh = disc.mesh
-    U = disc.displacement_at_nodes(solver.u)
+    U = disc.displacement_at_nodes(u)
     walls = {w: np.abs(U[n, 0] / ur(mesh.nodes[n, 0]) - 1).max()
              for w, n in (("inner", mesh.edge_nodes("inner")),
                           ("outer", mesh.edge_nodes("outer")))}
     v = disc.volume
-    e = v.interpolate(solver.u) - np.column_stack([ur(v.R), 0 * v.R])
+    e = v.interpolate(u) - np.column_stack([ur(v.R), 0 * v.R])
     L2 = np.sqrt((v.weight * (e**2).sum(1)).sum() / (v.weight * ur(v.R) ** 2).sum())
-    log.info("Lame %s %dx%d: inner %.2e outer %.2e L2 %.3e", basis, nr, nz,
-             walls["inner"], walls["outer"], L2)
+    log.info("Lame %s %s %dx%d (VCI order %s): inner %.2e outer %.2e L2 %.3e", method,
+             basis, nr, nz, vci_order, walls["inner"], walls["outer"], L2)
     return walls, L2
 
 
 def test_lame_wall_displacement_coarse():
-    """u_r at both walls within 1 % on the coarse 8 x 2 mesh (measured 0.45 % inner,
-    0.54 % outer)."""
+    """u_r at both walls within 1 % on the coarse 8 x 2 mesh (measured 0.05 % inner,
+    0.07 % outer)."""
     walls, _ = _lame(8, 2)
     assert max(walls.values()) <= 1e-2, walls
+
+
+def test_lame_reference_has_no_floor():
+    """The error measure itself: FEM (TRI6 on the same meshes) converges at its optimal
+    L2 rate 3 against the odd part of the response (measured 1.80e-4, 2.47e-5, 3.25e-6:
+    rates 2.87, 2.93; against the plain response it stalled at the 4.6e-5 floor of the
+    geometric nonlinearity: rates 1.83, 0.14)."""
+    L2 = np.array([_lame(4 * 2**i, 2**i, method="fem")[1] for i in range(3)])
+    rates = np.log2(L2[:-1] / L2[1:])
+    log.info("Lame FEM L2 errors %s, rates %s", L2, rates)
+    assert np.all(rates >= 2.7), (L2, rates)
 
 
 @pytest.fixture(scope="module")
@@ -251,21 +287,36 @@ def lame_rates():
 
 
 @pytest.mark.xfail(strict=True, raises=AssertionError, reason=(
-    "EFG (quadratic) does not reach the optimal rate on the Lame tube: with the "
-    "default integration = vci, L2 = 2.88e-4, 2.91e-4, 2.27e-4, 6.04e-5 on 4x1 .. 32x8 "
-    "(rates -0.01, 0.36, 1.91); with the plain 7-point rule "
-    "L2 = 1.20e-3, 8.87e-4, 7.37e-4, 7.84e-4 (rates 0.43, 0.27, -0.09); "
-    "FEM on the same meshes: rate 3 down to its 5e-5 floor; the L2 projection onto "
-    "the same MLS space converges at rate 2-3 (2.3e-6 .. 1.2e-8)"))
+    "EFG (quadratic) does not reach the optimal L2 rate on the Lame tube, by the "
+    "quadrature error of the 7-point rule on MLS shape functions (the relative error "
+    "of a cell's integral of a shape function does not shrink with h). Odd part of "
+    "the response (no geometric-nonlinearity floor), 4x1, 8x2, 16x4, 32x8: default "
+    "VCI (order 1) L2 = 2.83e-4, 3.34e-4, 2.72e-4, 1.06e-4 (rates -0.24, 0.29, 1.37); "
+    "VCI order 2: 1.78e-4, 4.99e-5, 2.47e-5, 1.18e-5 (rates 1.84, 1.01, 1.07); "
+    "plain rule: 1.20e-3, 8.91e-4, 7.20e-4, 7.81e-4 (no convergence); 16 times the "
+    "volume points and 5-point rules on quarter edges: 1.13e-4, 2.02e-5, 5.5e-6, "
+    "2.1e-6 (rates 2.5, 1.9, 1.4). FEM: rate 2.9. Not the essential conditions: the "
+    "constraint error is < 6e-10 mm after 1-2 Uzawa updates, penalty x100 changes L2 "
+    "by < 1 %, eliminating all u_z DOFs instead by < 1.5 % from 8x2 on"))
 def test_lame_quadratic_l2_rate(lame_rates):
     _, rates = lame_rates
     assert rates[-1] >= 2.5, rates
 
 
 def test_lame_l2_error_level(lame_rates):
-    """What EFG does reach: the L2 error stays below 0.2 % on every mesh."""
+    """What EFG does reach: the L2 error stays below 5e-4 on every mesh (measured
+    2.83e-4, 3.34e-4, 2.72e-4)."""
     L2, _ = lame_rates
-    assert np.all(L2 <= 2e-3), L2
+    assert np.all(L2 <= 5e-4), L2
+
+
+def test_lame_quadratic_vci_correction(lame_rates):
+    """VCI with quadratic correction monomials (order 2) against the default linear
+    ones (order 1, the least that passes the quadratic patch test) on the 16 x 4 mesh:
+    at most a fifth of the error (measured 2.47e-5 against 2.72e-4)."""
+    L2, _ = lame_rates
+    _, L2_quadratic = _lame(16, 4, vci_order=2)
+    assert L2_quadratic <= 0.2 * L2[-1], (L2_quadratic, L2[-1])
 
 
 # ------------------------------------------------------------------------- 4. Hertz
