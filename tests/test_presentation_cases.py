@@ -1,7 +1,18 @@
-"""The presentation's three cases run to the end with FEM.
+"""The presentation's three cases, run by both methods on identical DOFs (examples are
+tests).
 
 Coarse-mesh variants run in the default suite through ``compare.run.run_method`` (so the
-results files are exercised too); the default meshes of the long cases are ``slow``.
+results files are exercised too); each asserts that the run reaches the end, that FEM
+and EFG agree within a tolerance justified by the mesh-convergence study
+(CONVERGENCE.md) and that the final forces equal stored regression values. The default
+meshes of the long cases are ``slow``.
+
+Regression values: the final forces below were computed by this code (pypardiso and
+SuperLU give the same to ~1e-9); ``REGRESSION_RTOL`` = 1e-5 is ten times the effect of
+the Newton tolerance (1e-6 relative residual) on the force and far below any change of
+the discrete problem (a different quadrature, penalty or step sequence moves these
+coarse results by 1e-4 or more). When a deliberate change of the method moves them,
+update the values in the same commit and say why.
 """
 
 from __future__ import annotations
@@ -18,16 +29,39 @@ from foamfe.case import build_mesh, load_case
 
 CASES = Path(__file__).resolve().parents[1] / "cases"
 
-#: coarse meshes (mm): uniaxial 2 x 4 cells, cone slice 3 x 6, indentation 6 x 5
-COARSE = {"uniaxial_compression": "mesh.size=12.5", "cone_slice": "mesh.size=20",
-          "indentation": "mesh.size=10"}
+#: coarse meshes (mm): uniaxial 2 x 4 cells, cone slice 3 x 6, indentation 6 x 5.
+#: Indentation with k_t = 0.5: with the default k_t = 0.10 the quasi-static path loses
+#: stability next to the punch edge (README, "indentation"), EFG stops at t = 0.68 on this
+#: mesh and FEM at t = 0.07 on the default one.
+COARSE = {"uniaxial_compression": ["mesh.size=12.5"], "cone_slice": ["mesh.size=20"],
+          "indentation": ["mesh.size=10", "material.k_t=0.5"]}
+
+#: FEM-EFG agreement on the coarse meshes: (fraction of the stroke, relative tolerance).
+#: uniaxial: homogeneous, both reproduce the semi-analytic curve (measured 5e-6);
+#: cone slice: up to half the stroke (measured 0.54 % at 3 x 6 cells, falling to 0.03 %
+#: on the default mesh, CONVERGENCE.md); beyond it the wall folds and the coarse
+#: meshes differ by 8 %.
+#: indentation: the punch (radius 10) spans one 10 mm cell; FEM's final force falls by
+#: 8 % from this mesh to the default one (159.2 -> 147.0 N), so a FEM-EFG gap of that
+#: order is discretization error (measured: -5.0 %; tolerance 6 %).
+AGREEMENT = {"uniaxial_compression": (1.0, 1e-4), "cone_slice": (0.5, 0.01),
+             "indentation": (1.0, 0.06)}
+
+#: final force (N) of each coarse run
+REGRESSION = {("uniaxial_compression", "fem"): 990.3092627817763,
+              ("uniaxial_compression", "efg"): 990.3038489392736,
+              ("cone_slice", "fem"): 2039.8676060548296,
+              ("cone_slice", "efg"): 1867.7964812395128,
+              ("indentation", "fem"): 159.16667263368433,
+              ("indentation", "efg"): 151.16368166095094}
+REGRESSION_RTOL = 1e-5
 
 
-def run_fem(name: str, out: Path, overrides=()) -> tuple[dict, dict[str, np.ndarray]]:
-    """Run a presentation case with FEM; (run.json, curve.csv columns)."""
+def run(name: str, method: str, out: Path, overrides=()) -> tuple[dict, dict[str, np.ndarray]]:
+    """Run a presentation case with one method; (run.json, curve.csv columns)."""
     case = load_case(CASES / f"{name}.toml", overrides=list(overrides))
-    summary = run_method(case, "fem", build_mesh(case), out, quiet=True)
-    method_dir = out / "fem"
+    summary = run_method(case, method, build_mesh(case), out, quiet=True)
+    method_dir = out / method
     on_disk = json.loads((method_dir / "run.json").read_text())
     with open(method_dir / "curve.csv", newline="") as f:
         rows = list(csv.DictReader(f))
@@ -44,22 +78,47 @@ def check_finished(summary: dict, curve: dict[str, np.ndarray]) -> None:
     assert np.all(np.isfinite(curve["force"]))
 
 
-@pytest.mark.parametrize("name", list(COARSE))
-def test_coarse_case_runs_to_the_end(name, tmp_path):
-    summary, curve = run_fem(name, tmp_path, [COARSE[name]])
-    check_finished(summary, curve)
+@pytest.fixture(scope="module", params=list(COARSE))
+def coarse(request, tmp_path_factory):
+    """One coarse presentation case run by both methods: (name, {method: curve})."""
+    name = request.param
+    out = tmp_path_factory.mktemp(name)
+    curves = {}
+    for method in ("fem", "efg"):
+        summary, curve = run(name, method, out, COARSE[name])
+        check_finished(summary, curve)
+        curves[method] = curve
+    return name, curves
+
+
+def test_coarse_case_both_methods_agree(coarse):
+    name, curves = coarse
+    fraction, rtol = AGREEMENT[name]
+    fem, efg = curves["fem"], curves["efg"]
+    d = fraction * fem["displacement"][-1]
+    f_fem = np.interp(d, fem["displacement"], fem["force"])
+    f_efg = np.interp(d, efg["displacement"], efg["force"])
+    assert abs(f_efg - f_fem) <= rtol * abs(f_fem), (d, f_fem, f_efg)
+
+
+@pytest.mark.parametrize("method", ["fem", "efg"])
+def test_coarse_case_final_force_regression(coarse, method):
+    name, curves = coarse
+    expected = REGRESSION[name, method]
+    assert curves[method]["force"][-1] == pytest.approx(expected, rel=REGRESSION_RTOL)
 
 
 def test_uniaxial_default_mesh_runs_to_the_end(tmp_path):
     """About 6 s (10 x 20 cells, 1722 DOFs)."""
-    summary, curve = run_fem("uniaxial_compression", tmp_path)
+    summary, curve = run("uniaxial_compression", "fem", tmp_path)
     check_finished(summary, curve)
 
 
 @pytest.mark.slow
+@pytest.mark.parametrize("method", ["fem", "efg"])
 @pytest.mark.parametrize("name", ["cone_slice", "indentation"])
-def test_default_mesh_runs_to_the_end(name, tmp_path):
+def test_default_mesh_runs_to_the_end(name, method, tmp_path):
     """The default meshes: cone slice 12 x 24 cells (2450 DOFs), indentation 24 x 20
     graded (4018 DOFs); minutes each."""
-    summary, curve = run_fem(name, tmp_path)
+    summary, curve = run(name, method, tmp_path)
     check_finished(summary, curve)
