@@ -231,7 +231,10 @@ class Assembly:
         for (name, op), lo, hi in zip(operators.items(), bounds[:-1], bounds[1:]):
             G, m = op.dofs.shape
             node_pos = inverse[lo:hi]
-            self._blocks[name] = blocks = m // 2 >= self.BLOCKS_MIN_ROW
+            # blocks need the sparse scatter: a bincount over them sweeps the data four
+            # times (measured at 26k EFG DOFs: 0.75 s against 0.62 s interleaved)
+            self._blocks[name] = blocks = (m // 2 >= self.BLOCKS_MIN_ROW
+                                           and 4 * (hi - lo) <= self.SPARSE_SCATTER_MAX)
             if blocks:
                 where = np.empty((4, hi - lo), dtype=map_type)
                 for ab, p in enumerate(pos):
