@@ -94,7 +94,7 @@ def iteration_split(dofs: int, method: str, repeat: int = 3, t: float = 0.05,
     solver.linear.solve(Kff, b)
     out["linear_first"] = time.perf_counter() - t0
     out["linear"], _ = best_time(lambda: solver.linear.solve(Kff, b), repeat)
-    out["evaluate"], _ = best_time(lambda: solver._evaluate(u, t), max(1, repeat - 1))
+    out["evaluate"], _ = best_time(lambda: solver._evaluate(u, t)[1](), max(1, repeat - 1))
     out["iteration"] = sum(out[k] for k in ("kinematics", "material", "contact", "constraints",
                                              "assembly", "gather", "linear"))
     out["fem_overhead_to_solve"] = (out["material"] + out["assembly"]) / out["linear"]

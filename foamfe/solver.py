@@ -164,7 +164,12 @@ class Solver:
         return sp.csr_matrix((K.data[pos], indices, indptr), shape=(n, n))
 
     def _evaluate(self, u: np.ndarray, t: float):
-        """Residual, tangent and the reaction norm at (u, t); raises StepFailed."""
+        """Residual, tangent and the reaction norm at (u, t); raises StepFailed.
+
+        The tangent is returned as a function that assembles it on first call: most
+        evaluations (converged iterates, rejected line-search trials) never need it,
+        and for EFG the assembly of K is the largest cost of an iteration.
+        """
         F = self.volume.apply(u)
         J = (F[:, 0] * F[:, 3] - F[:, 1] * F[:, 2]) * F[:, 4]
         if not np.all(J > 0):
@@ -184,14 +189,19 @@ class Solver:
         f_int = self.assembly.vector({"volume": upd.P})
         f_ext = self.assembly.vector(vectors)  # what the boundary terms apply, as -forces
         R = f_int + f_ext
-        K = self.assembly.matrix(matrices)
         c, dt = self._damping, t - self.t
-        if c is not None and dt > 0:  # pseudo-viscous stabilization (off in the predictor)
+        damped = c is not None and dt > 0  # pseudo-viscous stabilization (not in predictor)
+        if damped:
             R += c * (u - self.u) / dt
-            K.data[self._diagonal] += c / dt
+
+        def tangent() -> sp.csr_matrix:
+            K = self.assembly.matrix(matrices)
+            if damped:
+                K.data[self._diagonal] += c / dt
+            return K
         ref = max(np.linalg.norm(f_int[self.problem.fixed_dofs]), np.linalg.norm(f_ext),
                   self._force_floor)
-        return R, K, upd, ref, f_int
+        return R, functools.cache(tangent), upd, ref, f_int
 
     @property
     def _damping(self) -> np.ndarray | None:
@@ -296,7 +306,7 @@ class Solver:
                 raise StepFailed(f"Newton stagnated at |R|/ref = {residuals[-1]:.3g} "
                                  f"(best {best:.3g}, tol {s.tol:g}) after {it} iterations; "
                                  f"{self._largest_residual(R)}")
-            Kff = self._free_part(K)
+            Kff = self._free_part(K())
             try:
                 du = np.zeros_like(u)
                 du[free] = -self.linear.solve(Kff, R[free])
@@ -344,7 +354,7 @@ class Solver:
         du_c = (t_new - self.t) * p.fixed_values
         u = self.u.copy()
         try:
-            K = self._evaluate(self.u, self.t)[1]
+            K = self._evaluate(self.u, self.t)[1]()
             rhs = K[self.free][:, p.fixed_dofs] @ du_c
             u[self.free] -= self.linear.solve(self._free_part(K), rhs)
         except (StepFailed, np.linalg.LinAlgError):

@@ -305,7 +305,8 @@ def test_global_tangent_matches_finite_differences():
     free = solver.free
     v = np.zeros(disc.ndofs)
     v[free] = rng.standard_normal(len(free))
-    R0, K, *_ = solver._evaluate(u, t)
+    R0, tangent, *_ = solver._evaluate(u, t)
+    K = tangent()
     h = 1e-6
     Rp = solver._evaluate(u + h * v, t)[0]
     Rm = solver._evaluate(u - h * v, t)[0]
