@@ -25,6 +25,8 @@ from .bench_common import loadavg, quiet_logs
 
 log = logging.getLogger(__name__)
 
+KT = ["material.k_t=0.5"]
+
 #: what each mode runs (quick: within 10 minutes on a loaded 2-core machine)
 PLANS = {
     "quick": dict(
@@ -49,19 +51,22 @@ PLANS = {
     "full": dict(
         material_points=100_000, efg_shape_mesh=(40, 80),
         scaling={"fem": [6000, 12000, 25000, 50000, 100000], "efg": [3000, 6000, 12000, 25000, 50000]},
-        cases={"uniaxial_compression": [], "cone_slice": [], "indentation": []},
+        # indentation with k_t = 0.5: the default k_t = 0.10 loses the quasi-static path
+        # next to the punch edge on fine meshes (README), so its runs would not finish
+        cases={"uniaxial_compression": [], "cone_slice": [], "indentation": KT},
         precision={
             "lame": dict(meshes=[[f"mesh.divisions=[{4 * k}, {k}]"] for k in (1, 2, 4, 8, 16)],
                          variants=None),
             "homogeneous": dict(meshes=[["mesh.divisions=[2, 4]"], ["mesh.divisions=[3, 6]"],
                                         ["mesh.divisions=[6, 12]"]], variants=None),
-            "indentation": dict(meshes=[["mesh.size=10"], ["mesh.size=5"], ["mesh.size=2.5"]],
+            "indentation": dict(meshes=[["mesh.size=10", *KT], ["mesh.size=5", *KT],
+                                        ["mesh.size=2.5", *KT]],
                                 variants=["FEM", "EFG quadratic s=1.5", "EFG quadratic s=2.0",
                                           "EFG linear s=2.0"],
-                                reference=["mesh.size=1.25"]),
+                                reference=["mesh.size=1.25", *KT]),
         },
         felupe=[25000, 100000],
-        stepping={"uniaxial_compression": [], "indentation": []},
+        stepping={"uniaxial_compression": [], "indentation": KT},
         fine_steps=1000),
     # tiny: for the smoke test of the whole pipeline (seconds, not a measurement)
     "smoke": dict(
