@@ -35,6 +35,18 @@ log = logging.getLogger(__name__)
 _IDENTITY_F = np.array([1.0, 0.0, 0.0, 1.0, 1.0])
 _ROW = np.array([0, 0, 1, 1, 2])   # (RR, RZ, ZR, ZZ, TT) -> 3x3 row
 _COL = np.array([0, 1, 0, 1, 2])   # -> 3x3 column
+_DIAG = np.arange(5)
+
+
+def _component(i: int, j: int) -> int:
+    """The 5-vector index of the 3x3 entry (i, j); 5 (a zero) where F^-T has none."""
+    hits = np.flatnonzero((_ROW == i) & (_COL == j))
+    return int(hits[0]) if len(hits) else 5
+
+
+# H_ab = G[k_b, J_a] G[i_a, L_b] for a = (i_a, J_a), b = (k_b, L_b), flattened (a, b)
+_H_LEFT = np.array([_component(_ROW[b], _COL[a]) for a in range(5) for b in range(5)])
+_H_RIGHT = np.array([_component(_ROW[a], _COL[b]) for a in range(5) for b in range(5)])
 
 
 class NeoHooke:
@@ -85,23 +97,23 @@ class NeoHooke:
         g, J = self._inverse_transpose(F)
         failed = ~(J > 0)
         Js = np.where(failed, 1.0, J)
-        I1 = np.einsum("pa,pa->p", F, F)
+        I1 = (F * F).sum(axis=1)
         c = self.mu * Js ** (-2.0 / 3.0)
         kv = self.bulk * (Js - 1.0) * Js
         P = c[:, None] * (F - I1[:, None] / 3.0 * g) + kv[:, None] * g
         A = None
         if tangent:
-            G = np.zeros((n, 3, 3))
-            G[:, _ROW, _COL] = g
-            # H[a, b] = G[k_b, J_a] * G[i_a, L_b]
-            H = G[:, _ROW[None, :], _COL[:, None]] * G[:, _ROW[:, None], _COL[None, :]]
-            gf = g[:, :, None] * F[:, None, :]
-            fg = (F - I1[:, None] / 3.0 * g)[:, :, None] * g[:, None, :]
-            gg = g[:, :, None] * g[:, None, :]
-            A = (c[:, None, None] * (np.eye(5) - 2.0 / 3.0 * gf + I1[:, None, None] / 3.0 * H)
-                 - 2.0 / 3.0 * c[:, None, None] * fg
-                 + (self.bulk * (2.0 * Js ** 2 - Js))[:, None, None] * gg
-                 - kv[:, None, None] * H)
+            # A = c I - 2c/3 (g(x)F + F(x)g) + (2c I1/9 + K(2J^2 - J)) g(x)g + (c I1/3 - kv) H,
+            # written in few (n, 5, 5) passes: this update is most of an iteration
+            gF = g[:, :, None] * F[:, None, :]
+            A = gF + gF.transpose(0, 2, 1)
+            A *= (-2.0 / 3.0 * c)[:, None, None]
+            A += g[:, :, None] * (g * (2.0 / 9.0 * c * I1
+                                       + self.bulk * (2.0 * Js ** 2 - Js))[:, None])[:, None, :]
+            g0 = np.column_stack([g, np.zeros(n)])  # component 5: the zeros of F^-T
+            A += (g0[:, _H_LEFT] * g0[:, _H_RIGHT]).reshape(n, 5, 5) * (
+                c * I1 / 3.0 - kv)[:, None, None]
+            A[:, _DIAG, _DIAG] += c[:, None]
         # Kirchhoff stress tau = P F^T in (rr, rz, zz, tt) for the p, q fields
         tau = np.column_stack([P[:, 0] * F[:, 0] + P[:, 1] * F[:, 1],
                                P[:, 0] * F[:, 2] + P[:, 1] * F[:, 3],
