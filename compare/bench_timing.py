@@ -8,7 +8,8 @@ One iteration of :meth:`foamfe.solver.Solver._newton` is, in order,
     r = sum w D^T s, K = sum w D^T C D  (``assembly.vector`` / ``assembly.matrix``)
     K_ff du_f = -r_f                    (free block gather + sparse LU)
 
-and each piece is timed here on its own (best of ``repeat``) at a representative
+and each piece is timed here on its own (best of ``repeat``: the first calls at a size
+pay the page faults of their new arrays, which a run amortizes) at a representative
 state: the uniaxial case (cylinder R 25, H 50, top plate) compressed homogeneously to
 ``t`` (3 % axial strain at t = 0.05: every point plastic, the plate in contact).
 """
@@ -105,7 +106,7 @@ def iteration_split(dofs: int, method: str, repeat: int = 3, t: float = 0.05,
     return out
 
 
-def scaling(sizes: dict[str, list[int]], repeat: int = 2) -> dict:
+def scaling(sizes: dict[str, list[int]], repeat: int = 5) -> dict:
     """:func:`iteration_split` over DOF counts per method and the fitted exponent k of
     time per iteration ~ DOFs^k (least squares in log-log)."""
     out = {}
