@@ -46,7 +46,8 @@ PLANS = {
         },
         felupe=[25000],
         stepping={"uniaxial_compression": ["mesh.size=5"],
-                  "indentation": ["mesh.size=10", "obstacle.0.displacement=[0.0, -0.75]"]},
+                  "indentation": ["mesh.size=10", "obstacle.0.displacement=[0.0, -0.75]",
+                                  *KT]},
         fine_steps=200),
     "full": dict(
         material_points=100_000, efg_shape_mesh=(40, 80),
