@@ -42,7 +42,9 @@ def build_discretization(case, mesh, method: str):
     try:
         return efg_discretization(mesh, basis=case.efg.basis,
                                   support_factor=case.efg.support_factor,
-                                  integration=case.efg.integration)
+                                  integration=case.efg.integration,
+                                  vci_order=None if case.efg.vci_order == "auto"
+                                  else case.efg.vci_order)
     except EFGStabilityError as err:  # invalid input: exit 2 with the diagnosis
         raise CaseError(case.source, "efg.support_factor", str(err),
                         "a support that covers every integration point") from None

@@ -371,3 +371,19 @@ def test_round_trip_property(description, nu, growth, friction, steps, slope, nz
 
 def math_isclose(a: float, b: float) -> bool:
     return abs(a - b) <= 1e-12
+
+
+def test_efg_vci_order_reaches_the_discretization():
+    """efg.vci_order = 2 is passed on: the test gradients differ from the default
+    (order 1) ones, and "auto" gives the default."""
+    from compare.run import build_discretization
+
+    base = ROOT / "cases" / "verify" / "efg_lame_tube.toml"
+    grads = {}
+    for order in ("auto", "1", "2"):
+        case = load_case(base, overrides=[f"efg.vci_order={order}" if order != "auto"
+                                          else 'efg.vci_order="auto"'])
+        disc = build_discretization(case, build_mesh(case), "efg")
+        grads[order] = disc.volume.dN_dR_test
+    np.testing.assert_array_equal(grads["auto"], grads["1"])
+    assert np.abs(grads["2"] - grads["1"]).max() > 1e-6

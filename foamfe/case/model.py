@@ -369,6 +369,9 @@ EFG_KEYS = {
     "integration": Key(Choice("vci", "gauss"), "vci",
                        "background integration: the 7-point rule with variationally "
                        "consistent test gradients (vci, passes the patch test) or plain"),
+    "vci_order": Key(AutoOr(Integer(ge=0, le=3)), "auto",
+                     "order of the VCI correction monomials: auto (the basis order - 1) "
+                     "or 0..3; 2 cuts the quadratic basis' Lame L2 error about tenfold"),
 }
 
 
@@ -383,6 +386,7 @@ class Efg:
     penalty: str | float = "auto"
     tol_constraint: float = 1e-6
     integration: str = "vci"
+    vci_order: str | int = "auto"
 
 
 OUTPUT_KEYS = {
