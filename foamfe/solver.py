@@ -139,9 +139,7 @@ class Solver:
         self.f_int = np.zeros(self.ndofs)
         self.history: list[StepRecord] = []
         self.viscous = self.viscous_work = 0.0
-        # share of Problem.damping in use: adaptive stabilization switches it on after
-        # STABILIZE_AFTER failed attempts of a step, halves it after each easy step and
-        # switches it off below 1/64
+        # share of Problem.damping in use (see _adapt_stabilization)
         self.damping_scale = 0.0 if settings.stabilization_adaptive else 1.0
         if problem.damping is not None:  # CSR positions of the diagonal, for c / dt
             a = self.assembly
@@ -376,6 +374,17 @@ class Solver:
         for term in self.problem.terms:
             term.commit()
 
+    def _adapt_stabilization(self, failures: int = 0, easy: bool = False) -> None:
+        """Adaptive stabilization: full damping from the STABILIZE_AFTER-th failed attempt
+        of a step, halved after each easy step, off below 1/64."""
+        if self.problem.damping is None or not self.settings.stabilization_adaptive:
+            return
+        if failures >= self.STABILIZE_AFTER and self.damping_scale < 1.0:
+            log.info("    %d failed attempts: viscous stabilization on", failures)
+            self.damping_scale = 1.0  # the retry is stabilized (and smaller)
+        elif easy and self.damping_scale:
+            self.damping_scale = 0.5 * self.damping_scale if self.damping_scale > 1 / 64 else 0.0
+
     def run(self, callback: Callable[[StepRecord], None] | None = None) -> tuple[str, str]:
         """Step from the current t to 1. Returns (status, reason): status is
         "finished" or "stopped"; the state up to the last converged step is kept."""
@@ -394,10 +403,7 @@ class Solver:
                 for term in self.problem.terms:
                     term.rollback()
                 failures += 1
-                if (self.problem.damping is not None and failures >= self.STABILIZE_AFTER
-                        and self.damping_scale < 1.0):
-                    log.info("    %d failed attempts: viscous stabilization on", failures)
-                    self.damping_scale = 1.0  # retry stabilized (and smaller)
+                self._adapt_stabilization(failures=failures)
                 if not s.adaptive or dt * s.cutback < s.min_step:
                     return "stopped", (f"step {self.step + 1} at t = {t_new:.6g} "
                                        f"(dt = {dt:.3g}) failed: {err}")
@@ -420,9 +426,7 @@ class Solver:
                      " ".join(f"{r:.1e}" for r in res))
             if callback:
                 callback(rec)
-            if s.stabilization_adaptive and its <= s.easy_iterations and self.damping_scale:
-                self.damping_scale = 0.5 * self.damping_scale if self.damping_scale > 1 / 64 \
-                    else 0.0
+            self._adapt_stabilization(easy=its <= s.easy_iterations)
             if s.adaptive and its <= s.easy_iterations:
                 self.dt = dt * s.growth
             elif s.adaptive:
