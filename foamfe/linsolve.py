@@ -56,16 +56,37 @@ class LinearSolver:
         self.kind = "pardiso" if kind == "pardiso" or (kind == "auto" and pardiso_available()) else "superlu"
         self._pardiso = None
         self._pattern: tuple[np.ndarray, np.ndarray] | None = None
+        self._factored = None  # the last factorized K (pardiso) or its SuperLU factors
 
     def solve(self, K: sp.csr_matrix, b: np.ndarray) -> np.ndarray:
         """x with K x = b; raises ``np.linalg.LinAlgError`` if K is singular."""
+        self._factored = None
         if self.kind == "pardiso":
-            x = self._solve_pardiso(K.tocsr(), b)
+            K = K.tocsr()
+            x = self._solve_pardiso(K, b)
+            self._factored = K
         else:
             try:
-                x = spla.splu(K.tocsc(), permc_spec="MMD_AT_PLUS_A").solve(b)
+                lu = spla.splu(K.tocsc(), permc_spec="MMD_AT_PLUS_A")
             except RuntimeError as err:  # "Factor is exactly singular"
                 raise np.linalg.LinAlgError(str(err)) from err
+            x = lu.solve(b)
+            self._factored = lu
+        return self._finite(x)
+
+    def resolve(self, b: np.ndarray) -> np.ndarray:
+        """x with K x = b for the K of the last :meth:`solve`, reusing its factors
+        (forward and back substitution only: modified Newton)."""
+        if self._factored is None:
+            raise RuntimeError("resolve: no factorized matrix (call solve first)")
+        if self.kind == "superlu":
+            return self._finite(self._factored.solve(b))
+        ps = self._pardiso
+        ps.set_phase(33)
+        return self._finite(ps._call_pardiso(self._factored, ps._check_b(self._factored, b)))
+
+    @staticmethod
+    def _finite(x: np.ndarray) -> np.ndarray:
         if not np.all(np.isfinite(x)):
             raise np.linalg.LinAlgError("the tangent is singular (non-finite solution)")
         return x

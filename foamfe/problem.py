@@ -22,7 +22,8 @@ def solver_settings(case) -> SolverSettings:
                           cutback=lo.cutback, tol=so.tol, max_iter=so.max_iter,
                           line_search=so.line_search, linear_solver=so.linear_solver,
                           max_augmentations=co.max_augmentations,
-                          stabilization_adaptive=so.stabilization_adaptive)
+                          stabilization_adaptive=so.stabilization_adaptive,
+                          tangent_every=so.tangent_every)
 
 
 def body_size(disc: Discretization) -> float:

@@ -44,6 +44,7 @@ class SolverSettings:
     linear_solver: str = "auto"
     max_augmentations: int = 20
     stabilization_adaptive: bool = True  # Problem.damping only after repeated failures
+    tangent_every: int = 1      # new tangent every k Newton iterations (1: full Newton)
 
 
 class StepFailed(Exception):
@@ -279,6 +280,7 @@ class Solver:
         R, K, upd, ref, f_int = self._evaluate(u, t)
         free = self.free
         best, best_it = np.inf, 0
+        refresh = True  # the first iteration of a step always factorizes
         for it in range(s.max_iter + 1):
             rn = np.linalg.norm(R[free])
             residuals.append(rn / ref)
@@ -304,10 +306,14 @@ class Solver:
                 raise StepFailed(f"Newton stagnated at |R|/ref = {residuals[-1]:.3g} "
                                  f"(best {best:.3g}, tol {s.tol:g}) after {it} iterations; "
                                  f"{self._largest_residual(R)}")
-            Kff = self._free_part(K())
+            # modified Newton: reuse the last factorization while it still halves |R|
+            reuse = it % s.tangent_every != 0 and not refresh
             try:
                 du = np.zeros_like(u)
-                du[free] = -self.linear.solve(Kff, R[free])
+                if reuse:
+                    du[free] = -self.linear.resolve(R[free])
+                else:
+                    du[free] = -self.linear.solve(self._free_part(K()), R[free])
             except np.linalg.LinAlgError as err:
                 raise StepFailed(f"linear solve failed: {err}") from None
             if s.line_search:
@@ -316,6 +322,7 @@ class Solver:
                 alpha, trial = 1.0, self._evaluate(u + du, t)
             u = u + alpha * du
             R, K, upd, ref, f_int = trial
+            refresh = reuse and np.linalg.norm(R[free]) > 0.5 * rn
             log.debug("    it %2d  |R|/ref %.3e  alpha %.3f", it + 1, rn / ref, alpha)
         raise StepFailed(f"Newton did not converge in {s.max_iter} iterations "
                          f"(|R|/ref = {residuals[-1]:.3g}, tol {s.tol:g}; "

@@ -57,3 +57,18 @@ def test_pardiso_solver_creation_is_cheap():
         x = LinearSolver("pardiso").solve(A, b)
     assert (time.perf_counter() - t0) / 5 < 0.05
     assert np.linalg.norm(A @ x - b) <= 1e-10 * np.linalg.norm(b)
+
+
+@pytest.mark.parametrize("kind", KINDS)
+def test_resolve_reuses_the_last_factors(kind):
+    """resolve(b) solves with the matrix of the last solve (modified Newton); before any
+    solve it raises."""
+    rng = np.random.default_rng(1)
+    solver = LinearSolver(kind)
+    with pytest.raises(RuntimeError, match="no factorized matrix"):
+        solver.resolve(np.ones(3))
+    A = _matrix(rng, 120)
+    solver.solve(A, rng.standard_normal(120))
+    b = rng.standard_normal(120)
+    x = solver.resolve(b)
+    assert np.linalg.norm(A @ x - b) <= 1e-10 * np.linalg.norm(b)

@@ -314,6 +314,9 @@ SOLVER_KEYS = {
     "stabilization": Key(Number(ge=0.0), 0.0, "viscous stabilization factor zeta "
                          "(0: off): pseudo-viscous force zeta (E0/L^2) M du/dt for cases "
                          "that lose stability locally; changes the answer, reported"),
+    "tangent_every": Key(Integer(ge=1), 1, "assemble and factorize a new tangent every k "
+                         "Newton iterations, reusing the factors in between while they halve "
+                         "the residual (modified Newton; 1: full Newton)"),
     "stabilization_adaptive": Key(Boolean(), True, "apply the stabilization only after "
                                   "three failed attempts of a step, halving it after each "
                                   "easy step"),
@@ -330,6 +333,7 @@ class Solver:
     line_search: bool = True
     stabilization: float = 0.0
     stabilization_adaptive: bool = True
+    tangent_every: int = 1
 
 
 CONTACT_KEYS = {

@@ -1,0 +1,43 @@
+"""Newton variants of the shared solver: modified Newton (``solver.tangent_every``)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from foamfe.case import build_material, build_mesh, load_case
+from foamfe.fem import fem_discretization
+from foamfe.problem import build_problem, solver_settings
+from foamfe.solver import Solver
+
+CASE = Path(__file__).resolve().parents[1] / "cases" / "verify" / "homogeneous_compression.toml"
+
+
+def _run(tangent_every: int):
+    case = load_case(CASE, overrides=["contact.tol_gap=1e-7", "loading.adaptive=false",
+                                      "loading.steps=80", "solver.tol=1e-9",
+                                      f"solver.tangent_every={tangent_every}"])
+    solver = Solver(build_problem(case, fem_discretization(build_mesh(case)),
+                                  build_material(case)), solver_settings(case))
+    calls = {"solve": 0, "resolve": 0}
+    for name in calls:
+        original = getattr(solver.linear, name)
+
+        def counted(*args, _name=name, _original=original):
+            calls[_name] += 1
+            return _original(*args)
+        setattr(solver.linear, name, counted)
+    status, reason = solver.run()
+    assert status == "finished", reason
+    return [r.force for r in solver.history], calls
+
+
+def test_modified_newton_reaches_the_same_answer_with_fewer_factorizations():
+    """Reusing the factors changes the path of the iterates, not the converged answer
+    (both to |R|/ref <= 1e-9 on the same steps): forces agree to 1e-7 at every step."""
+    full, full_calls = _run(1)
+    modified, calls = _run(4)
+    assert full_calls["resolve"] == 0
+    assert calls["resolve"] > 0 and calls["solve"] < full_calls["solve"]
+    assert modified == pytest.approx(full, rel=1e-7)
