@@ -107,7 +107,8 @@ def stabilization_damping(disc: Discretization, zeta: float, E0: float) -> np.nd
     "strain per unit t". This is the quasi-static stabilization of commercial codes for
     problems that lose stability locally (here: softening in the tension zone and crush
     fronts under a punch); it changes the answer, so the run reports the viscous force
-    and work (curve.csv ``viscous``, ``viscous_work``; run.json).
+    and work (curve.csv ``viscous``, ``viscous_work``; metrics.json ``viscous_max``,
+    ``viscous_work_fraction``).
     """
     pts = disc.volume
     diag = np.bincount(pts.nodes.ravel(), (pts.N ** 2 * pts.weight[:, None]).ravel(),
