@@ -252,25 +252,36 @@ def compare_peer(dofs_list: list[int], tol: float = 1e-6,
 
     Returns
     -------
-    dict: rows (one per code, solver and size), and per size the speed-ups of our FEM
+    dict: rows (one per code, solver and size that finished), failures (code, solver,
+    size and reason of the runs that did not), and per size the speed-ups of our FEM
     over FElupe, each with its fastest linear solver (total time and time per Newton
     iteration), and the largest relative difference of the reaction-force curves.
     """
     from .bench_common import cylinder_divisions
 
-    rows, sizes = [], []
+    rows, sizes, failures = [], [], []
     for dofs in dofs_list:
         nr, nz = cylinder_divisions(dofs)
         here = []
         for solver in solvers:
             for run in (run_ours, run_felupe):
-                r = run(nr, nz, tol, solver)
+                try:
+                    r = run(nr, nz, tol, solver)
+                except Exception as err:  # a code that does not converge is a result
+                    code = "foamfe" if run is run_ours else "felupe"
+                    failures.append({"code": code, "linear_solver": solver, "dofs": dofs,
+                                     "reason": f"{type(err).__name__}: {err}"})
+                    log.warning("  %-7s %-8s ~%d DOFs failed: %s", code, solver, dofs,
+                                failures[-1]["reason"])
+                    continue
                 log.info("  %-7s %-8s %6d DOFs: total %.2f s (setup %.2f), %d iterations, "
                          "%.3f s/iteration, final force %.4g N", r["code"], solver, r["dofs"],
                          r["total"], r["setup"], r["iterations"], r["per_iteration"],
                          r["force"][-1])
                 here.append(r)
         rows += here
+        if {r["code"] for r in here} != {"foamfe", "felupe"}:
+            continue  # nothing to compare at this size (see failures)
         ours = min((r for r in here if r["code"] == "foamfe"), key=lambda r: r["total"])
         peer = min((r for r in here if r["code"] == "felupe"), key=lambda r: r["total"])
         fo, fp = np.array(ours["force"]), np.array(peer["force"])
@@ -280,7 +291,8 @@ def compare_peer(dofs_list: list[int], tol: float = 1e-6,
                       "iteration_speedup": peer["per_iteration"] / ours["per_iteration"],
                       "solve_speedup": peer["solve"] / ours["solve"],
                       "force_difference": float(np.max(np.abs(fo - fp)) / np.max(np.abs(fp)))})
-    return {"rows": rows, "sizes": sizes, "problem": dict(PROBLEM), "tol": tol}
+    return {"rows": rows, "sizes": sizes, "failures": failures, "problem": dict(PROBLEM),
+            "tol": tol}
 
 
 # ------------------------------------------------------------------------ patch test

@@ -207,6 +207,11 @@ def write_markdown(res: dict, path: Path) -> Path:
                      "per-iteration speed-up", "solve-phase speed-up", "max force-curve diff"],
                     [[s["dofs"], s["ours"], s["felupe"], s["speedup"], s["iteration_speedup"],
                       s["solve_speedup"], s["force_difference"]] for s in fe["sizes"]])
+        for f in fe.get("failures", []):
+            L += [f"- **{f['code']} ({f['linear_solver']}, ~{f['dofs']} DOFs) did not finish**: "
+                  f"{f['reason']}"]
+        if fe.get("failures"):
+            L += [""]
         pt = fe.get("patch_test")
         if pt:
             L += ["Homogeneous patch test (frictionless platens, 0.01 mm, relative error of "
