@@ -284,11 +284,14 @@ def compare_peer(dofs_list: list[int], tol: float = 1e-6,
             continue  # nothing to compare at this size (see failures)
         ours = min((r for r in here if r["code"] == "foamfe"), key=lambda r: r["total"])
         peer = min((r for r in here if r["code"] == "felupe"), key=lambda r: r["total"])
+        # per iteration with the same linear solver (the definition)
+        same = next((r for r in here if r["code"] == "felupe"
+                     and r["linear_solver"] == ours["linear_solver"]), peer)
         fo, fp = np.array(ours["force"]), np.array(peer["force"])
         sizes.append({"dofs": ours["dofs"], "ours": ours["linear_solver"],
                       "felupe": peer["linear_solver"],
                       "speedup": peer["total"] / ours["total"],
-                      "iteration_speedup": peer["per_iteration"] / ours["per_iteration"],
+                      "iteration_speedup": same["per_iteration"] / ours["per_iteration"],
                       "solve_speedup": peer["solve"] / ours["solve"],
                       "force_difference": float(np.max(np.abs(fo - fp)) / np.max(np.abs(fp)))})
     return {"rows": rows, "sizes": sizes, "failures": failures, "problem": dict(PROBLEM),

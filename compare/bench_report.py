@@ -204,7 +204,7 @@ def write_markdown(res: dict, path: Path) -> Path:
                       r["setup"], r["solve"], r["total"], r["per_iteration"], r["force"][-1]]
                      for r in fe["rows"]])
         L += _table(["DOFs", "ours (fastest)", "FElupe (fastest)", "total speed-up",
-                     "per-iteration speed-up", "solve-phase speed-up", "max force-curve diff"],
+                     "per-iteration speed-up (same solver)", "solve-phase speed-up", "max force-curve diff"],
                     [[s["dofs"], s["ours"], s["felupe"], s["speedup"], s["iteration_speedup"],
                       s["solve_speedup"], s["force_difference"]] for s in fe["sizes"]])
         for f in fe.get("failures", []):
