@@ -135,7 +135,8 @@ def _node_values(nodes: np.ndarray, radii: np.ndarray, degree: int, weight,
         b = min(a + step, G)
         k = int(n_per[a:b].max())
         r = rows[a:b, :k]
-        sv = mls_shape(pts[a:b], nodes[r], radii[r], valid[a:b, :k], degree, weight)
+        sv = mls_shape(pts[a:b], nodes[r], radii[r], valid[a:b, :k], degree, weight,
+                       gradients=False)
         count[a * group:b * group], cond[a * group:b * group] = (sv.count.ravel(),
                                                                  sv.cond.ravel())
         nz = sv.N != 0

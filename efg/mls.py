@@ -152,7 +152,8 @@ class ShapeValues:
 
     Attributes
     ----------
-    N, dN_dR, dN_dZ : (G, g, k) shape functions and reference gradients.
+    N, dN_dR, dN_dZ : (G, g, k) shape functions and reference gradients (the gradients
+        are None when not asked for).
     count : (G, g) number of neighbours with w_I(x) > 0.
     cond : (G, g) 1-norm condition number of A(x) in the scaled basis
         (``np.linalg.cond(A, 1)``); inf where A is singular or count < m.
@@ -166,7 +167,8 @@ class ShapeValues:
 
 
 def mls_shape(xp: np.ndarray, xn: np.ndarray, rn: np.ndarray, valid: np.ndarray,
-              degree: int, weight, out: tuple | None = None) -> ShapeValues:
+              degree: int, weight, out: tuple | None = None,
+              gradients: bool = True) -> ShapeValues:
     """MLS shape functions and gradients for G groups of g points.
 
     Parameters
@@ -178,6 +180,8 @@ def mls_shape(xp: np.ndarray, xn: np.ndarray, rn: np.ndarray, valid: np.ndarray,
     degree : 1 (linear basis) or 2 (quadratic basis).
     weight : callable r -> (w(r), w'(r)/r), see :mod:`efg.weights`.
     out : optional (N, dN_dR, dN_dZ) arrays of shape (G, g, k) to write into.
+    gradients : False skips the gradients (dN_dR, dN_dZ are then None): the values at
+        the nodes, for output, need N only.
 
     Returns
     -------
@@ -208,12 +212,6 @@ def mls_shape(xp: np.ndarray, xn: np.ndarray, rn: np.ndarray, valid: np.ndarray,
     np.sqrt(r, out=r)
     r *= inv_r
     w, gw = weight(r)
-    gw *= inv_r
-    gw *= inv_r
-    WC = np.empty((G, 2 * g, r.shape[-1]))  # becomes [w_I,R c_I ; w_I,Z c_I]
-    wR, wZ = WC[:, :g], WC[:, g:]
-    np.multiply(gw, dR, out=wR)
-    np.multiply(gw, dZ, out=wZ)
     count = np.count_nonzero(w, axis=-1)
 
     # scaled nodal basis (G, nq, k) and moments (G, nq, g) -> A (m, m, G, g)
@@ -235,12 +233,21 @@ def mls_shape(xp: np.ndarray, xn: np.ndarray, rn: np.ndarray, valid: np.ndarray,
     # basis at the points and its x-gradient, (m, G, g)
     p = monomials((xp[..., 0] - centre[:, :1]) / hc, (xp[..., 1] - centre[:, 1:]) / hc,
                   degree)
-    pxi, peta = monomial_gradients(p, degree)
-
     gamma = np.matmul(Ainv, p.transpose(1, 2, 0)[..., None])[..., 0]  # (G, g, m)
     c = np.matmul(gamma, Pt)  # (G, g, k), c_I = p_I . gamma
+    if not gradients:
+        N = np.multiply(w, c, out=None if out is None else out[0])
+        N[~ok] = 0.0
+        return ShapeValues(N, None, None, count, cond)
+
+    gw *= inv_r
+    gw *= inv_r
+    WC = np.empty((G, 2 * g, r.shape[-1]))  # becomes [w_I,R c_I ; w_I,Z c_I]
+    np.multiply(gw, dR, out=WC[:, :g])
+    np.multiply(gw, dZ, out=WC[:, g:])
     WC[:, :g] *= c
     WC[:, g:] *= c
+    pxi, peta = monomial_gradients(p, degree)
     N, dN_dR, dN_dZ = out if out is not None else (np.empty_like(w) for _ in range(3))
     np.multiply(w, c, out=N)
     # A gamma_,k = p_,k - sum_I w_I,k c_I p_I, both directions at once
