@@ -426,13 +426,14 @@ def contact_profile(snap: Snapshot, case, edges: dict[str, np.ndarray]) -> dict 
     obstacle is <= :func:`contact_tolerance` (negative = the penalty's penetration;
     the tolerance allows for EFG, where contact holds at the boundary points and a
     node between them may float a little). They are ordered
-    by the current radius r (or the current height z where the contact spans more in z
-    than in r, e.g. a lateral wall). Values are the nodal ``t_N`` if the snapshot has
+    by the reference radius R (or the reference height Z where the contact spans more in
+    Z than in R, e.g. a lateral wall). Values are the nodal ``t_N`` if the snapshot has
     that array, else the pressure ``p``.
 
     Returns
     -------
-    dict: nodes, x (current positions), gap, coord ("r" or "z"), s (the coordinate),
+    dict: nodes, x (current positions), gap, coord ("R" or "Z"), s (that reference
+    coordinate),
     edges (names of the edges touched), key ("t_N" or "p"), value; None if no node
     is in contact.
     """
@@ -452,14 +453,17 @@ def contact_profile(snap: Snapshot, case, edges: dict[str, np.ndarray]) -> dict 
     if not np.any(hit):
         return None
     nodes, g = nodes[hit], g[hit]
-    x = snap.x[nodes]
-    coord = 1 if np.ptp(x[:, 1]) > np.ptp(x[:, 0]) else 0
-    order = np.argsort(x[:, coord], kind="stable")
-    nodes, g, x = nodes[order], g[order], x[order]
+    # ordered along the boundary by the reference coordinate that varies along it: the
+    # current one would bunch the nodes of a face that has wrapped round the obstacle
+    # (the punch face and its side after a deep indentation)
+    X = snap.X[nodes]
+    coord = 1 if np.ptp(X[:, 1]) > np.ptp(X[:, 0]) else 0
+    order = np.argsort(X[:, coord], kind="stable")
+    nodes, g = nodes[order], g[order]
     touched = [n for n in names if np.isin(on_edge[n], nodes).any()]
     key = "t_N" if "t_N" in snap.data else "p"
-    return dict(nodes=nodes, x=x, gap=g, coord="rz"[coord], s=x[:, coord], edges=touched,
-                key=key, value=snap.data[key][nodes])
+    return dict(nodes=nodes, x=snap.x[nodes], gap=g, coord="RZ"[coord],
+                s=snap.X[nodes, coord], edges=touched, key=key, value=snap.data[key][nodes])
 
 
 def plot_contact_pressure(out: Path, runs: dict[str, MethodRun], case) -> Path | None:
@@ -500,7 +504,7 @@ def plot_contact_pressure(out: Path, runs: dict[str, MethodRun], case) -> Path |
     ax.set_ylim(lo - pad, hi + pad)
     ax.ticklabel_format(axis="y", useOffset=False)
     where = ", ".join(sorted({e for _, p in profiles.values() for e in p["edges"]}))
-    ax.set_xlabel(("current radius r" if first["coord"] == "r" else "current height z")
+    ax.set_xlabel(("reference radius R" if first["coord"] == "R" else "reference height Z")
                   + f" of the contact nodes (mm); edges: {where}")
     name = case.obstacle[0].name
     if first["key"] == "t_N":

@@ -286,7 +286,7 @@ def test_contact_profile_on_the_top(both_dir, case):
     np.testing.assert_array_equal(prof["nodes"], mesh.edge_nodes("top")[
         np.argsort(mesh.nodes[mesh.edge_nodes("top"), 0])])
     np.testing.assert_allclose(prof["gap"], 0.0, atol=1e-12)  # top at the plate
-    assert prof["coord"] == "r" and np.all(np.diff(prof["s"]) > 0)
+    assert prof["coord"] == "R" and np.all(np.diff(prof["s"]) > 0)
     np.testing.assert_allclose(prof["value"], 0.03 + 0.04, rtol=1e-12)
 
 
