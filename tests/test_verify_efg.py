@@ -114,8 +114,8 @@ def _patch(basis: str, a: float, d: float, steps: int, sub: int = 1):
 @pytest.mark.xfail(strict=True, raises=AssertionError, reason=(
     "EFG with the plain 7-point rule (integration = 'gauss'; the case default 'vci' passes, "
     "see test_patch_with_variationally_consistent_integration) fails the homogeneous patch "
-    "test by the background integration error: measured |u_h-u|/|u| = 6.1e-3 / 5.0e-3 (linear, small / finite), "
-    "3.3e-3 / 2.4e-3 (quadratic); |F_h-F|/|H| = 0.12 / 0.12 (linear), 0.092 / 0.075 "
+    "test by the background integration error: measured |u_h-u|/|u| = 6.1e-3 / 5.0e-3 "
+    "(linear, small / finite), 3.3e-3 / 2.4e-3 (quadratic); |F_h-F|/|H| = 0.12 / 0.12 (linear), 0.092 / 0.075 "
     "(quadratic); target 1e-4"))
 @pytest.mark.parametrize("basis", ["linear", "quadratic"])
 @pytest.mark.parametrize("load", ["small", "finite"])
