@@ -48,7 +48,9 @@ PLANS = {
         stepping={"uniaxial_compression": ["mesh.size=5"],
                   "indentation": ["mesh.size=10", "obstacle.0.displacement=[0.0, -0.75]",
                                   *KT]},
-        fine_steps=200),
+        fine_steps=200,
+        levers=dict(case="indentation",
+                    overrides=["mesh.size=10", "obstacle.0.displacement=[0.0, -0.75]", *KT])),
     "full": dict(
         material_points=100_000, efg_shape_mesh=(40, 80),
         scaling={"fem": [6000, 12000, 25000, 50000, 100000], "efg": [3000, 6000, 12000, 25000, 50000]},
@@ -68,7 +70,8 @@ PLANS = {
         },
         felupe=[25000, 100000],
         stepping={"uniaxial_compression": [], "indentation": KT},
-        fine_steps=1000),
+        fine_steps=1000,
+        levers=dict(case="indentation", overrides=KT)),
     # tiny: for the smoke test of the whole pipeline (seconds, not a measurement)
     "smoke": dict(
         material_points=2000, efg_shape_mesh=(3, 6),
@@ -79,8 +82,22 @@ PLANS = {
                                 variants=["FEM", "EFG quadratic s=2.0"])},
         felupe=[300],
         stepping={"uniaxial_compression": ["mesh.size=12.5", "obstacle.0.displacement=[0.0, -1.0]"]},
-        fine_steps=10),
+        fine_steps=10,
+        levers=dict(case="uniaxial_compression",
+                    overrides=["mesh.size=12.5", "loading.steps=3",
+                               "obstacle.0.displacement=[0.0, -1.0]"],
+                    variants={"quadratic s=1.5": [],
+                              "linear s=1.0": ["efg.basis=linear", "efg.support_factor=1.0"]})),
 }
+
+
+#: EFG cost levers (issue: smallest stable support, basis, factorization reuse) at the
+#: FEM's DOFs; quadratic s = 1.0 is refused (3 of 6 neighbours at some points)
+LEVERS = {"quadratic s=1.5 (default)": [],
+          "quadratic s=1.5, tangent_every=3": ["solver.tangent_every=3"],
+          "quadratic s=1.25": ["efg.support_factor=1.25"],
+          "linear s=1.5": ["efg.basis=linear"],
+          "linear s=1.0": ["efg.basis=linear", "efg.support_factor=1.0"]}
 
 
 # ------------------------------------------------------------------------------ parts
@@ -132,8 +149,15 @@ def part_stepping(plan: dict) -> dict:
     return load_stepping(plan["stepping"], plan["fine_steps"])
 
 
+def part_levers(plan: dict) -> dict:
+    from .bench_runs import efg_levers
+    lv = plan["levers"]
+    return efg_levers(lv["case"], lv["overrides"], lv.get("variants", LEVERS))
+
+
 PARTS = [("throughput", part_throughput), ("scaling", part_scaling), ("cases", part_cases),
-         ("precision", part_precision), ("felupe", part_felupe), ("stepping", part_stepping)]
+         ("precision", part_precision), ("felupe", part_felupe), ("stepping", part_stepping),
+         ("levers", part_levers)]
 
 
 # ---------------------------------------------------------------------------- summary
@@ -147,11 +171,14 @@ def headline(res: dict) -> dict:
     big = max(fe.get("sizes", []), key=lambda r: r["dofs"]) if fe.get("sizes") else {}
     ind = cases.get("indentation", {})
     sti = st.get("indentation", {})
+    lever = [v["efg_to_fem_time"] for v in res.get("levers", {}).get("variants", {}).values()
+             if v.get("status") == "finished"]
     return {
         "fem_speedup_vs_felupe": big.get("speedup", nan),
         "fem_iteration_speedup_vs_felupe": big.get("iteration_speedup", nan),
         "fem_overhead_to_solve": split.get("fem_overhead_to_solve", nan),
         "efg_to_fem_time": ind.get("efg_to_fem_time", nan),
+        "efg_to_fem_time_best_lever": min(lever, default=nan),
         "adaptive_steps": sti.get("adaptive_steps", nan),
         "adaptive_error_vs_fine": sti.get("adaptive_error_vs_fine", nan),
         "material_points_per_s_elastic": thr.get("material_points_per_s_elastic", nan),
@@ -175,10 +202,12 @@ def _jsonable(obj):
 
 
 def main(quick: bool = False, out: Path | None = None, parts: list[str] | None = None,
-         mode: str | None = None) -> int:
+         mode: str | None = None, update: bool = False) -> int:
     """Run the benchmark parts, write bench.json, BENCHMARKS.md and figures; exit 0.
 
     ``mode`` (quick | full | smoke) overrides ``quick``; ``parts`` selects parts by name.
+    ``update`` (with ``parts``) starts from DIR/bench.json of an earlier run of the same
+    mode and replaces only those parts; the report lists the updates and their commands.
     """
     from .bench_report import write_figures, write_markdown
 
@@ -187,11 +216,20 @@ def main(quick: bool = False, out: Path | None = None, parts: list[str] | None =
     quiet_logs()
     mode = mode or ("quick" if quick else "full")
     plan = PLANS[mode]
-    res: dict = {"mode": mode, "command": f"python -m compare bench{' --quick' if quick else ''}"
-                 f" --out {out}", "machine": {"python": platform.python_version(),
-                                              "cpus": __import__("os").cpu_count(),
-                                              "loadavg_start": loadavg()},
-                 "part_seconds": {}}
+    command = (f"python -m compare bench{' --quick' if quick else ''} --out {out}"
+               + (f" --parts {','.join(parts)}" if parts else "") + (" --update" if update else ""))
+    machine = {"python": platform.python_version(), "cpus": __import__("os").cpu_count(),
+               "loadavg_start": loadavg()}
+    if update:
+        if not parts:
+            raise ValueError("bench --update needs --parts (the parts to replace)")
+        res = json.loads((out / "bench.json").read_text())
+        if res.get("mode") != mode:
+            raise ValueError(f"{out / 'bench.json'} is a {res.get('mode')} run, not {mode}")
+        res.setdefault("updates", []).append({"command": command, "parts": parts,
+                                              "machine": machine})
+    else:
+        res = {"mode": mode, "command": command, "machine": machine, "part_seconds": {}}
     t_all = time.perf_counter()
     for name, fn in PARTS:
         if parts and name not in parts:
@@ -205,10 +243,12 @@ def main(quick: bool = False, out: Path | None = None, parts: list[str] | None =
             res[name] = {"error": f"{type(err).__name__}: {err}"}
         res["part_seconds"][name] = time.perf_counter() - t0
         res["machine"][f"loadavg_after_{name}"] = loadavg()
-    res["total_seconds"] = time.perf_counter() - t_all
-    res = {**headline(res), **res}
+    if not update:
+        res["total_seconds"] = time.perf_counter() - t_all
+    top = headline(res)  # first in bench.json; recomputed after an update
+    res = {**top, **{k: v for k, v in res.items() if k not in top}}
     (out / "bench.json").write_text(json.dumps(_jsonable(res), indent=1))
     write_figures(res, out)
     write_markdown(res, out / "BENCHMARKS.md")
-    log.info("bench: wrote %s (%.0f s)", out / "BENCHMARKS.md", res["total_seconds"])
+    log.info("bench: wrote %s (%.0f s)", out / "BENCHMARKS.md", time.perf_counter() - t_all)
     return 0

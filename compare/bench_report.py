@@ -98,10 +98,14 @@ def write_markdown(res: dict, path: Path) -> Path:
          f"{res['machine']['cpus']} cores, Python {res['machine']['python']}. The machine was "
          f"shared: load average at start {res['machine']['loadavg_start']} "
          "(1, 5, 15 min), and after each part as listed in bench.json. Wall-clock "
-         "timings: compare ratios within this run, not absolute numbers across runs.", "",
-         "## Headline numbers", ""]
+         "timings: compare ratios within this run, not absolute numbers across runs.", ""]
+    for up in res.get("updates", []):
+        L += [f"Parts {', '.join(up['parts'])} were re-run later by `{up['command']}` (load "
+              f"average at its start {up['machine']['loadavg_start']}); their sections "
+              "replace those of the first run.", ""]
+    L += ["## Headline numbers", ""]
     keys = ["fem_speedup_vs_felupe", "fem_iteration_speedup_vs_felupe", "fem_overhead_to_solve",
-            "efg_to_fem_time", "adaptive_steps", "adaptive_error_vs_fine",
+            "efg_to_fem_time", "efg_to_fem_time_best_lever", "adaptive_steps", "adaptive_error_vs_fine",
             "material_points_per_s_elastic", "material_points_per_s_plastic",
             "efg_shape_points_per_s"]
     L += _table(["key", "value"], [[k, res.get(k)] for k in keys])
@@ -238,6 +242,28 @@ def write_markdown(res: dict, path: Path) -> Path:
                 if s[f"{which}_status"] != "finished":
                     L += [f"- **{n} {which} run stopped**: {s[f'{which}_reason']}"]
         L += [""]
+    lv = res.get("levers", {})
+    if lv.get("variants"):
+        fem = lv["fem"]
+        L += ["## 7. EFG cost levers at the FEM's DOFs", "",
+              f"Case {lv['case']} ({' '.join(lv['overrides']) or 'defaults'}), {fem['dofs']} "
+              f"DOFs; FEM {fem['status']}: {fem['steps']} steps, {fem['iterations']} "
+              f"iterations, {_f(fem['wall'])} s, final force {_f(fem['final_force'], '.6g')} N. "
+              "Neighbours: mean entries with N != 0 per volume point; row: the padded "
+              "width of a cell's row; nnz/DOF: non-zeros per row of the tangent "
+              "(FEM: about 22 on TRI6).", ""]
+        rows = []
+        for label, v in lv["variants"].items():
+            if v.get("status") == "rejected":
+                rows.append([label, "rejected", "", "", "", "", "", "", "", ""])
+                continue
+            rows.append([label, v["status"], v["mean_neighbours"], v["row_width"],
+                         v["nnz_per_dof"], v["steps"], v["iterations"], v["wall"],
+                         v["efg_to_fem_time"], v["final_force"], v["force_difference"]])
+        L += _table(["EFG variant", "status", "neighbours", "row", "nnz/DOF", "steps",
+                     "iterations", "wall s", "EFG/FEM", "final force N", "vs FEM"], rows)
+        L += [f"- **{k}**: {v['reason']}" for k, v in lv["variants"].items()
+              if v.get("status") != "finished"] + [""]
     errors = [(k, v["error"]) for k, v in res.items() if isinstance(v, dict) and "error" in v
               and isinstance(v["error"], str)]
     if errors:

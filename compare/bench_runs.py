@@ -101,3 +101,31 @@ def load_stepping(cases: dict[str, list[str]], fine_steps: int, method: str = "f
         log.info("  %s: adaptive %d steps, fixed %d steps, force difference %.2e at t = %.3g",
                  name, adaptive["steps"], fine["steps"], err, t_cmp)
     return out
+
+
+def efg_levers(name: str, overrides: list[str], variants: dict[str, list[str]]) -> dict:
+    """EFG cost levers on one case at the FEM's DOFs: each variant's wall time and answer.
+
+    FEM runs once with ``overrides``; each EFG variant adds its own overrides (basis,
+    support factor, modified Newton...). Per variant: the run's figures, the support
+    statistics of its volume points (neighbours, row width, tangent non-zeros per DOF),
+    ``efg_to_fem_time`` and ``force_difference`` (final force relative to FEM's).
+    """
+    from efg.discretization import support_statistics
+
+    fem = run_solver(load(name, overrides), "fem")
+    rows = {}
+    for label, extra in variants.items():
+        try:
+            efg = run_solver(load(name, overrides + extra), "efg")
+        except ValueError as err:  # an unstable support is refused before any solve
+            rows[label] = {"overrides": extra, "status": "rejected", "reason": str(err)}
+            continue
+        stats = support_statistics(efg["solver"].problem.disc)
+        rows[label] = {"overrides": extra, **strip(efg), **stats,
+                       "efg_to_fem_time": efg["wall"] / fem["wall"],
+                       "force_difference": (efg["final_force"] - fem["final_force"])
+                       / abs(fem["final_force"])}
+        log.info("  EFG %-28s EFG/FEM wall time %.2f, force difference %+.2e", label,
+                 rows[label]["efg_to_fem_time"], rows[label]["force_difference"])
+    return {"case": name, "overrides": overrides, "fem": strip(fem), "variants": rows}

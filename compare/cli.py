@@ -118,9 +118,23 @@ def cmd_plot(args) -> int:
 
 def cmd_bench(args) -> int:
     """Work-precision and timing studies: ``compare.bench.main(quick, out)``."""
+    from compare.bench import PARTS
     from compare.bench import main as bench_main
 
-    result = bench_main(args.quick, Path(args.out) if args.out else None)
+    parts = [p.strip() for p in args.parts.split(",")] if args.parts else None
+    known = [name for name, _ in PARTS]
+    if parts and not set(parts) <= set(known):
+        raise _input_error("--parts", f"{args.parts!r} names an unknown part",
+                           f"a comma-separated subset of {', '.join(known)}")
+    out = Path(args.out) if args.out else None
+    if args.update:
+        base = (out or Path("results") / "bench") / "bench.json"
+        if not parts:
+            raise _input_error("--update", "needs --parts", "the parts to re-run")
+        if not base.is_file():
+            raise _input_error("--update", f"{str(base)!r} does not exist",
+                               "the --out directory of an earlier bench run")
+    result = bench_main(args.quick, out, parts=parts, update=args.update)
     return result if isinstance(result, int) else EXIT_OK
 
 
@@ -201,6 +215,10 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("bench", parents=[common], help="work-precision and timing studies")
     p.add_argument("--quick", action="store_true", help="small meshes only")
     p.add_argument("--out", metavar="DIR", help="output directory")
+    p.add_argument("--parts", metavar="P1,P2", help="run only these parts (throughput, "
+                   "scaling, cases, precision, felupe, stepping, levers)")
+    p.add_argument("--update", action="store_true", help="with --parts: replace those "
+                   "parts in DIR/bench.json and rewrite the report from it")
     p.set_defaults(func=cmd_bench)
 
     p = sub.add_parser("stability", parents=[common], help="numerical stress tests")

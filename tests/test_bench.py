@@ -49,7 +49,8 @@ def test_bench_smoke(tmp_path):
     assert main(out=tmp_path, mode="smoke") == 0
     res = json.loads((tmp_path / "bench.json").read_text())
     for key in ("fem_speedup_vs_felupe", "fem_iteration_speedup_vs_felupe",
-                "fem_overhead_to_solve", "efg_to_fem_time", "adaptive_steps",
+                "fem_overhead_to_solve", "efg_to_fem_time", "efg_to_fem_time_best_lever",
+                "adaptive_steps",
                 "adaptive_error_vs_fine", "material_points_per_s_elastic",
                 "material_points_per_s_plastic", "efg_shape_points_per_s"):
         assert key in res
@@ -61,3 +62,25 @@ def test_bench_smoke(tmp_path):
     assert fem[1]["error"] < fem[0]["error"] / 4
     text = (tmp_path / "BENCHMARKS.md").read_text()
     assert "Headline numbers" in text and (tmp_path / "scaling.png").exists()
+
+
+def test_bench_parts_and_update(tmp_path):
+    """--parts runs only the named parts; --update replaces them in an earlier bench.json
+    and keeps the rest. The levers part runs EFG variants on the FEM's DOFs."""
+    from compare.bench import main
+
+    assert main(out=tmp_path, mode="smoke", parts=["levers"]) == 0
+    res = json.loads((tmp_path / "bench.json").read_text())
+    assert "throughput" not in res and "scaling" not in res
+    quad, lin = (res["levers"]["variants"][k] for k in ("quadratic s=1.5", "linear s=1.0"))
+    assert quad["status"] == lin["status"] == "finished"
+    # homogeneous compression: every variant reproduces the FEM force closely
+    assert abs(quad["force_difference"]) < 1e-3 and abs(lin["force_difference"]) < 1e-3
+    assert lin["mean_neighbours"] < 0.6 * quad["mean_neighbours"]  # (1/1.5)^2 inside
+    assert res["efg_to_fem_time_best_lever"] == min(quad["efg_to_fem_time"],
+                                                    lin["efg_to_fem_time"])
+    assert main(out=tmp_path, mode="smoke", parts=["throughput"], update=True) == 0
+    res = json.loads((tmp_path / "bench.json").read_text())
+    assert res["levers"]["variants"]["linear s=1.0"] == lin
+    assert res["efg_shape_points_per_s"] > 0 and res["updates"][0]["parts"] == ["throughput"]
+    assert "re-run later" in (tmp_path / "BENCHMARKS.md").read_text()
