@@ -100,9 +100,9 @@ def write_markdown(res: dict, path: Path) -> Path:
          "(1, 5, 15 min), and after each part as listed in bench.json. Wall-clock "
          "timings: compare ratios within this run, not absolute numbers across runs.", ""]
     for up in res.get("updates", []):
-        L += [f"Parts {', '.join(up['parts'])} were re-run later by `{up['command']}` (load "
+        L += [f"Part(s) {', '.join(up['parts'])} run later by `{up['command']}` (load "
               f"average at its start {up['machine']['loadavg_start']}); their sections "
-              "replace those of the first run.", ""]
+              "replace (or add to) those of the first run.", ""]
     L += ["## Headline numbers", ""]
     keys = ["fem_speedup_vs_felupe", "fem_iteration_speedup_vs_felupe", "fem_overhead_to_solve",
             "efg_to_fem_time", "efg_to_fem_time_best_lever", "adaptive_steps", "adaptive_error_vs_fine",
@@ -259,11 +259,13 @@ def write_markdown(res: dict, path: Path) -> Path:
                 continue
             rows.append([label, v["status"], v["mean_neighbours"], v["row_width"],
                          v["nnz_per_dof"], v["steps"], v["iterations"], v["wall"],
-                         v["efg_to_fem_time"], v["final_force"], v["force_difference"]])
+                         v["efg_to_fem_time"], _f(v["final_force"], ".5g"),
+                         _f(v["force_difference"], "+.2%")])
         L += _table(["EFG variant", "status", "neighbours", "row", "nnz/DOF", "steps",
                      "iterations", "wall s", "EFG/FEM", "final force N", "vs FEM"], rows)
-        L += [f"- **{k}**: {v['reason']}" for k, v in lv["variants"].items()
-              if v.get("status") != "finished"] + [""]
+        failed = [f"- **{k}**: {v['reason']}" for k, v in lv["variants"].items()
+                  if v.get("status") != "finished"]
+        L += failed + [""] if failed else []
     errors = [(k, v["error"]) for k, v in res.items() if isinstance(v, dict) and "error" in v
               and isinstance(v["error"], str)]
     if errors:

@@ -83,4 +83,4 @@ def test_bench_parts_and_update(tmp_path):
     res = json.loads((tmp_path / "bench.json").read_text())
     assert res["levers"]["variants"]["linear s=1.0"] == lin
     assert res["efg_shape_points_per_s"] > 0 and res["updates"][0]["parts"] == ["throughput"]
-    assert "re-run later" in (tmp_path / "BENCHMARKS.md").read_text()
+    assert "run later by" in (tmp_path / "BENCHMARKS.md").read_text()
