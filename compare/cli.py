@@ -118,14 +118,15 @@ def cmd_plot(args) -> int:
 
 def cmd_bench(args) -> int:
     """Work-precision and timing studies: ``compare.bench.main(quick, out)``."""
-    from compare.bench import PARTS
     from compare.bench import main as bench_main
 
     parts = [p.strip() for p in args.parts.split(",")] if args.parts else None
-    known = [name for name, _ in PARTS]
-    if parts and not set(parts) <= set(known):
-        raise _input_error("--parts", f"{args.parts!r} names an unknown part",
-                           f"a comma-separated subset of {', '.join(known)}")
+    if parts:
+        from compare.bench import PARTS
+        known = [name for name, _ in PARTS]
+        if not set(parts) <= set(known):
+            raise _input_error("--parts", f"{args.parts!r} names an unknown part",
+                               f"a comma-separated subset of {', '.join(known)}")
     out = Path(args.out) if args.out else None
     if args.update:
         base = (out or Path("results") / "bench") / "bench.json"

@@ -107,3 +107,14 @@ def test_plot_bench_stability_dispatch(monkeypatch, tmp_path):
     assert bench[-1][0] == (True, tmp_path)
     assert cli.main(["bench"]) == 0 and bench[-1][0] == (False, None)
     assert cli.main(["stability"]) == 1 and stab[-1][0] == (None,)
+
+
+def test_bench_part_selection_errors(tmp_path, capsys):
+    """--parts names only known parts; --update needs --parts and an earlier bench.json:
+    otherwise exit 2 with one line naming the option."""
+    assert cli.main(["bench", "--parts", "scaling,nonsense"]) == 2
+    assert "--parts" in capsys.readouterr().err
+    assert cli.main(["bench", "--update", "--out", str(tmp_path)]) == 2
+    assert "needs --parts" in capsys.readouterr().err
+    assert cli.main(["bench", "--parts", "levers", "--update", "--out", str(tmp_path)]) == 2
+    assert "bench.json" in capsys.readouterr().err

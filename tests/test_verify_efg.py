@@ -298,7 +298,13 @@ def lame_rates():
     "volume points and 5-point rules on quarter edges: 1.13e-4, 2.02e-5, 5.5e-6, "
     "2.1e-6 (rates 2.5, 1.9, 1.4). FEM: rate 2.9. Not the essential conditions: the "
     "constraint error is < 6e-10 mm after 1-2 Uzawa updates, penalty x100 changes L2 "
-    "by < 1 %, eliminating all u_z DOFs instead by < 1.5 % from 8x2 on"))
+    "by < 1 %, eliminating all u_z DOFs instead by < 1.5 % from 8x2 on. The error of "
+    "VCI order 2 is a smooth bias (+7e-6 at the inner wall to +1.5e-5 at the outer on "
+    "32x8) that halves with h; prescribing u_r at the inner wall instead of the "
+    "pressure gives 1.69e-4, 4.00e-5, 1.38e-5, 2.84e-6 (rates 2.08, 1.54, 2.28): part "
+    "of it is the 3-point edge rule on the MLS functions in the pressure load. The "
+    "linear basis with VCI order 1 reaches its optimal rate 2 (test above), and is "
+    "more accurate than this quadratic basis from 8x2 on"))
 def test_lame_quadratic_l2_rate(lame_rates):
     _, rates = lame_rates
     assert rates[-1] >= 2.5, rates
@@ -309,6 +315,16 @@ def test_lame_l2_error_level(lame_rates):
     2.83e-4, 3.34e-4, 2.72e-4)."""
     L2, _ = lame_rates
     assert np.all(L2 <= 5e-4), L2
+
+
+def test_lame_linear_basis_reaches_its_optimal_l2_rate():
+    """The linear basis with its default VCI order 1 converges at the optimal L2 rate 2
+    on the Lamé tube (measured 9.79e-5, 2.61e-5, 6.49e-6 on 8 x 2, 16 x 4, 32 x 8: rates
+    1.91, 2.01; with order 0, the patch test's minimum, the rates were 0.99, 0.85)."""
+    L2 = np.array([_lame(4 * 2**i, 2**i, basis="linear")[1] for i in (1, 2, 3)])
+    rates = np.log2(L2[:-1] / L2[1:])
+    log.info("Lame linear L2 errors %s, rates %s", L2, rates)
+    assert np.all(rates >= 1.8), (L2, rates)
 
 
 def test_lame_quadratic_vci_correction(lame_rates):
