@@ -301,8 +301,9 @@ def lame_rates():
     "by < 1 %, eliminating all u_z DOFs instead by < 1.5 % from 8x2 on. The error of "
     "VCI order 2 is a smooth bias (+7e-6 at the inner wall to +1.5e-5 at the outer on "
     "32x8) that halves with h; prescribing u_r at the inner wall instead of the "
-    "pressure gives 1.69e-4, 4.00e-5, 1.38e-5, 2.84e-6 (rates 2.08, 1.54, 2.28): part "
-    "of it is the 3-point edge rule on the MLS functions in the pressure load. The "
+    "pressure gives 1.69e-4, 4.00e-5, 1.38e-5, 2.84e-6 (rates 2.08, 1.54, 2.28), while "
+    "a 6-point edge rule for the pressure and the VCI boundary terms does not help "
+    "(1.98e-4, 1.41e-4, 6.14e-5, 1.80e-5). The "
     "linear basis with VCI order 1 reaches its optimal rate 2 (test above), and is "
     "more accurate than this quadratic basis from 8x2 on"))
 def test_lame_quadratic_l2_rate(lame_rates):
