@@ -1,11 +1,11 @@
-"""``python -m compare bench [--quick] [--out DIR]``: throughput, scaling, work-precision,
-peer comparison with FElupe and load stepping.
+"""``python -m compare bench [--quick] [--out DIR] [--parts P1,P2 [--update]]``: throughput,
+scaling, work-precision, peer comparison with FElupe, load stepping and EFG cost levers.
 
 Writes DIR/bench.json (all numbers; the headline keys at the top level),
 DIR/BENCHMARKS.md (tables) and DIR/*.png (figures). Default DIR: results/bench.
 Parts (see each module): material and EFG set-up throughput; the split of one Newton
 iteration and its scaling with the DOFs (:mod:`compare.bench_timing`); EFG/FEM wall
-time per case and load stepping (:mod:`compare.bench_runs`); work-precision
+time per case, load stepping and the EFG cost levers (:mod:`compare.bench_runs`); work-precision
 (:mod:`compare.bench_precision`); FElupe (:mod:`compare.bench_felupe`).
 Timings are wall-clock on a shared machine: compare ratios within one run; the load
 average is recorded.
@@ -226,8 +226,11 @@ def main(quick: bool = False, out: Path | None = None, parts: list[str] | None =
         res = json.loads((out / "bench.json").read_text())
         if res.get("mode") != mode:
             raise ValueError(f"{out / 'bench.json'} is a {res.get('mode')} run, not {mode}")
-        res.setdefault("updates", []).append({"command": command, "parts": parts,
-                                              "machine": machine})
+        # each part is credited to the run that made it: earlier updates lose these parts
+        earlier = [dict(up, parts=[q for q in up["parts"] if q not in parts])
+                   for up in res.get("updates", [])]
+        res["updates"] = [up for up in earlier if up["parts"]] + [
+            {"command": command, "parts": parts, "machine": machine}]
     else:
         res = {"mode": mode, "command": command, "machine": machine, "part_seconds": {}}
     t_all = time.perf_counter()
@@ -242,7 +245,7 @@ def main(quick: bool = False, out: Path | None = None, parts: list[str] | None =
             log.exception("bench: part %s failed", name)
             res[name] = {"error": f"{type(err).__name__}: {err}"}
         res["part_seconds"][name] = time.perf_counter() - t0
-        res["machine"][f"loadavg_after_{name}"] = loadavg()
+        machine[f"loadavg_after_{name}"] = loadavg()  # of this run (or update)
     if not update:
         res["total_seconds"] = time.perf_counter() - t_all
     top = headline(res)  # first in bench.json; recomputed after an update

@@ -92,6 +92,8 @@ def study(problem: str, meshes: list[list[str]], variants: list[str] | None = No
             "homogeneous": ["solver.tol=1e-10"],
             "indentation": []}[problem]
     ref_force, ref_info = None, None
+    if problem != "indentation":  # untimed: the first run pays imports and caches
+        run_solver(load(name, base + meshes[0]), "fem")
     if problem == "indentation":
         r = run_solver(load(name, base + (reference or [])), "fem")
         ref_force = r["final_force"]

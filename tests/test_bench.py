@@ -84,3 +84,7 @@ def test_bench_parts_and_update(tmp_path):
     assert res["levers"]["variants"]["linear s=1.0"] == lin
     assert res["efg_shape_points_per_s"] > 0 and res["updates"][0]["parts"] == ["throughput"]
     assert "run later by" in (tmp_path / "BENCHMARKS.md").read_text()
+    # a part re-run again is credited to the latest run only
+    assert main(out=tmp_path, mode="smoke", parts=["levers", "throughput"], update=True) == 0
+    res = json.loads((tmp_path / "bench.json").read_text())
+    assert [u["parts"] for u in res["updates"]] == [["levers", "throughput"]]
