@@ -112,7 +112,7 @@ def part_throughput(plan: dict) -> dict:
            "material_points_per_s_elastic": throughput(n, plastic=False),
            "material_points_per_s_plastic": throughput(n, plastic=True)}
     nr, nz = plan["efg_shape_mesh"]
-    rep = setup_report(cylinder(25.0, 50.0, nr, nz), repeat=2)
+    rep = setup_report(cylinder(25.0, 50.0, nr, nz), repeat=5)  # best of 5: a shared machine
     out["efg_shape"] = {k: v for k, v in rep.items() if isinstance(v, (int, float))}
     out["efg_shape_points_per_s"] = rep["points_per_second"]
     log.info("  material %.3g (elastic) / %.3g (plastic) points/s; EFG set-up %.3g points/s",

@@ -115,7 +115,8 @@ def write_markdown(res: dict, path: Path) -> Path:
         L += ["## 1. Throughput", "",
               f"Material update with consistent tangent, {thr['material_points']} points "
               "(goals 1e6 elastic, 2e5 plastic points/s); EFG shape-function set-up "
-              f"(supports, neighbour search, MLS at volume and boundary points, checks; "
+              f"(supports, neighbour search, MLS at volume and boundary points and, for "
+              f"output, at the nodes, checks; best of 5; "
               f"{thr['efg_shape'].get('dofs')} DOFs, {thr['efg_shape'].get('points')} points; "
               "goal 2e5 points/s).", ""]
         L += _table(["quantity", "points/s"],
