@@ -37,6 +37,9 @@ VARIANTS = {
     "EFG quadratic s=2.0": ("efg", ["efg.basis=\"quadratic\"", "efg.support_factor=2.0"]),
     "EFG linear s=1.5": ("efg", ["efg.basis=\"linear\"", "efg.support_factor=1.5"]),
     "EFG linear s=2.0": ("efg", ["efg.basis=\"linear\"", "efg.support_factor=2.0"]),
+    # one VCI order above the default: the optimal Lamé rate, but stalls contact cases
+    "EFG linear s=1.5 VCI 1": ("efg", ["efg.basis=\"linear\"", "efg.support_factor=1.5",
+                                       "efg.vci_order=1"]),
 }
 
 

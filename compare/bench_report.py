@@ -256,7 +256,7 @@ def write_markdown(res: dict, path: Path) -> Path:
         rows = []
         for label, v in lv["variants"].items():
             if v.get("status") == "rejected":
-                rows.append([label, "rejected", "", "", "", "", "", "", "", ""])
+                rows.append([label, "rejected"] + [""] * 9)
                 continue
             rows.append([label, v["status"], v["mean_neighbours"], v["row_width"],
                          v["nnz_per_dof"], v["steps"], v["iterations"], v["wall"],

@@ -135,6 +135,15 @@ def cmd_bench(args) -> int:
         if not base.is_file():
             raise _input_error("--update", f"{str(base)!r} does not exist",
                                "the --out directory of an earlier bench run")
+        import json
+        try:
+            mode = json.loads(base.read_text()).get("mode")
+        except (ValueError, AttributeError):
+            raise _input_error("--update", f"{str(base)!r} is not a bench.json",
+                               "the --out directory of an earlier bench run") from None
+        if mode != ("quick" if args.quick else "full"):
+            raise _input_error("--update", f"{str(base)!r} holds a {mode} run",
+                               "the same mode (--quick or not) as that run")
     result = bench_main(args.quick, out, parts=parts, update=args.update)
     return result if isinstance(result, int) else EXIT_OK
 

@@ -29,13 +29,13 @@ log = logging.getLogger(__name__)
 #: call overhead, small enough to stay in cache
 CHUNK_ENTRIES = 60_000
 
-#: default VCI correction degree per basis. Linear: order 1, one above what its patch test
-#: needs, because it restores the optimal L2 rate on the Lamé tube (order 0: rates 1.11,
-#: 0.99, 0.85; order 1: 1.69, 1.91, 2.01 on 4 x 1 ... 32 x 8, error 1.0e-4 -> 6.5e-6).
-#: Quadratic: order 1, what its patch test needs; order 2 cuts its Lamé L2 error about
-#: tenfold (16 x 4: 2.7e-4 -> 2.5e-5) but makes the coarse Hertz contact case stall in
-#: Newton (tests/test_verify_efg.py), so it is opt-in
-VCI_ORDER = {"linear": 1, "quadratic": 1}
+#: default VCI correction degree per basis: the least that passes the basis' patch test.
+#: One order more is opt-in (``vci_order``): it restores the linear basis' optimal Lamé L2
+#: rate (order 0: rates 0.99, 0.85; order 1: 1.91, 2.01 on 8 x 2 ... 32 x 8) and cuts the
+#: quadratic basis' Lamé L2 error about tenfold (16 x 4: 2.7e-4 -> 2.5e-5), but with it
+#: the coarse Hertz contact case stalls in Newton (linear order 1 at t = 0.016, quadratic
+#: order 2 likewise; tests/test_verify_efg.py), so the defaults stay robust
+VCI_ORDER = {"linear": 0, "quadratic": 1}
 
 
 class EFGStabilityError(ValueError):

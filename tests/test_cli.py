@@ -118,3 +118,6 @@ def test_bench_part_selection_errors(tmp_path, capsys):
     assert "needs --parts" in capsys.readouterr().err
     assert cli.main(["bench", "--parts", "levers", "--update", "--out", str(tmp_path)]) == 2
     assert "bench.json" in capsys.readouterr().err
+    (tmp_path / "bench.json").write_text('{"mode": "quick"}')
+    assert cli.main(["bench", "--parts", "levers", "--update", "--out", str(tmp_path)]) == 2
+    assert "quick run" in capsys.readouterr().err

@@ -304,8 +304,8 @@ def lame_rates():
     "pressure gives 1.69e-4, 4.00e-5, 1.38e-5, 2.84e-6 (rates 2.08, 1.54, 2.28), while "
     "a 6-point edge rule for the pressure and the VCI boundary terms does not help "
     "(1.98e-4, 1.41e-4, 6.14e-5, 1.80e-5). The "
-    "linear basis with VCI order 1 reaches its optimal rate 2 (test above), and is "
-    "more accurate than this quadratic basis from 8x2 on"))
+    "linear basis with VCI order 1 (opt-in) reaches its optimal rate 2 (test above), "
+    "and is more accurate than this quadratic basis from 8x2 on"))
 def test_lame_quadratic_l2_rate(lame_rates):
     _, rates = lame_rates
     assert rates[-1] >= 2.5, rates
@@ -319,10 +319,10 @@ def test_lame_l2_error_level(lame_rates):
 
 
 def test_lame_linear_basis_reaches_its_optimal_l2_rate():
-    """The linear basis with its default VCI order 1 converges at the optimal L2 rate 2
-    on the Lamé tube (measured 9.79e-5, 2.61e-5, 6.49e-6 on 8 x 2, 16 x 4, 32 x 8: rates
-    1.91, 2.01; with order 0, the patch test's minimum, the rates were 0.99, 0.85)."""
-    L2 = np.array([_lame(4 * 2**i, 2**i, basis="linear")[1] for i in (1, 2, 3)])
+    """The linear basis with VCI order 1 (opt-in) converges at the optimal L2 rate 2 on
+    the Lamé tube (measured 9.79e-5, 2.61e-5, 6.49e-6 on 8 x 2, 16 x 4, 32 x 8: rates
+    1.91, 2.01; with the default order 0, the patch test's minimum: 0.99, 0.85)."""
+    L2 = np.array([_lame(4 * 2**i, 2**i, basis="linear", vci_order=1)[1] for i in (1, 2, 3)])
     rates = np.log2(L2[:-1] / L2[1:])
     log.info("Lame linear L2 errors %s, rates %s", L2, rates)
     assert np.all(rates >= 1.8), (L2, rates)
@@ -365,6 +365,14 @@ def test_hertz_force_coarse_gap_tolerance():
     1e-2 mm (fewer augmentations; the gap may bias d by up to 20 %, P by up to 30 %).
     Tolerance 5 %; measured -2.4 % in about 20 s."""
     assert abs(_hertz(["contact.tol_gap=1e-2"])) <= 0.05
+
+
+def test_hertz_linear_basis_default_vci():
+    """The linear basis with its default VCI order 0 carries the contact case (one step);
+    with order 1 it stalls in Newton (|R|/ref ~3e-5 at t = 0.031 here, 0.016 with the
+    case's tight gap tolerance), the reason that order is opt-in.
+    Tolerance 5 % of Hertz, as above; measured -1.74 % in about 6 s."""
+    assert abs(_hertz(["contact.tol_gap=1e-2", "efg.basis=linear"])) <= 0.05
 
 
 # ----------------------------------------------------- 5. too small a support, CLI

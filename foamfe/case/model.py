@@ -374,8 +374,9 @@ EFG_KEYS = {
                        "background integration: the 7-point rule with variationally "
                        "consistent test gradients (vci, passes the patch test) or plain"),
     "vci_order": Key(AutoOr(Integer(ge=0, le=3)), "auto",
-                     "order of the VCI correction monomials: auto (1 for both bases) "
-                     "or 0..3; 2 cuts the quadratic basis' Lame L2 error about tenfold"),
+                     "order of the VCI correction monomials: auto (the basis order - 1) "
+                     "or 0..3; one more gives the linear basis its optimal Lame rate and "
+                     "cuts the quadratic basis' Lame L2 error tenfold, but stalls contact"),
 }
 
 
