@@ -26,6 +26,7 @@ from .bench_common import loadavg, quiet_logs
 log = logging.getLogger(__name__)
 
 KT = ["material.k_t=0.5"]
+SHORT_STROKE = ["obstacle.0.displacement=[0.0, -0.75]"]   # the quick plan's indentation
 
 #: what each mode runs (quick: within 10 minutes on a loaded 2-core machine)
 PLANS = {
@@ -33,24 +34,22 @@ PLANS = {
         material_points=100_000, efg_shape_mesh=(20, 40),
         scaling={"fem": [3000, 8000, 25000], "efg": [2000, 6000, 25000]},
         cases={"uniaxial_compression": [],
-               "indentation": ["mesh.size=10", "obstacle.0.displacement=[0.0, -0.75]"]},
+               "indentation": ["mesh.size=10", *SHORT_STROKE]},
         precision={
             "lame": dict(meshes=[["mesh.divisions=[4, 1]"], ["mesh.divisions=[8, 2]"],
                                  ["mesh.divisions=[16, 4]"]], variants=None),
             "homogeneous": dict(meshes=[["mesh.divisions=[2, 4]"], ["mesh.divisions=[3, 6]"]],
                                 variants=["FEM", "EFG quadratic s=1.5", "EFG linear s=2.0"]),
-            "indentation": dict(meshes=[["mesh.size=20", "obstacle.0.displacement=[0.0, -0.75]"],
-                                        ["mesh.size=10", "obstacle.0.displacement=[0.0, -0.75]"]],
+            "indentation": dict(meshes=[["mesh.size=20", *SHORT_STROKE],
+                                        ["mesh.size=10", *SHORT_STROKE]],
                                 variants=["FEM", "EFG quadratic s=1.5"],
-                                reference=["mesh.size=5", "obstacle.0.displacement=[0.0, -0.75]"]),
+                                reference=["mesh.size=5", *SHORT_STROKE]),
         },
         felupe=[25000],
         stepping={"uniaxial_compression": ["mesh.size=5"],
-                  "indentation": ["mesh.size=10", "obstacle.0.displacement=[0.0, -0.75]",
-                                  *KT]},
+                  "indentation": ["mesh.size=10", *SHORT_STROKE, *KT]},
         fine_steps=200,
-        levers=dict(case="indentation",
-                    overrides=["mesh.size=10", "obstacle.0.displacement=[0.0, -0.75]", *KT])),
+        levers=dict(case="indentation", overrides=["mesh.size=10", *SHORT_STROKE, *KT])),
     "full": dict(
         material_points=100_000, efg_shape_mesh=(40, 80),
         scaling={"fem": [6000, 12000, 25000, 50000, 100000], "efg": [3000, 6000, 12000, 25000, 50000]},
@@ -201,6 +200,38 @@ def _jsonable(obj):
     return obj
 
 
+def _check_request(out: Path, mode: str, parts: list[str] | None, update: bool) -> dict | None:
+    """Validate --parts / --update before any work; returns the earlier bench.json of an
+    update (None otherwise). Raises :class:`foamfe.case.CaseError` (the command line's
+    exit 2), naming the option."""
+    from foamfe.case import CaseError
+
+    def bad(field: str, message: str, allowed: str) -> CaseError:
+        return CaseError("<command line>", field, message, allowed)
+
+    known = [name for name, _ in PARTS]
+    if parts and not set(parts) <= set(known):
+        raise bad("--parts", f"{','.join(parts)!r} names an unknown part",
+                  f"a comma-separated subset of {', '.join(known)}")
+    if not update:
+        return None
+    if not parts:
+        raise bad("--update", "needs --parts", "the parts to re-run")
+    base = out / "bench.json"
+    earlier = "the --out directory of an earlier bench run"
+    if not base.is_file():
+        raise bad("--update", f"{str(base)!r} does not exist", earlier)
+    try:
+        res = json.loads(base.read_text())
+        found = res.get("mode")
+    except (ValueError, AttributeError):
+        raise bad("--update", f"{str(base)!r} is not a bench.json", earlier) from None
+    if found != mode:
+        raise bad("--update", f"{str(base)!r} holds a {found} run",
+                  "the same mode (--quick or not) as that run")
+    return res
+
+
 def main(quick: bool = False, out: Path | None = None, parts: list[str] | None = None,
          mode: str | None = None, update: bool = False) -> int:
     """Run the benchmark parts, write bench.json, BENCHMARKS.md and figures; exit 0.
@@ -208,24 +239,22 @@ def main(quick: bool = False, out: Path | None = None, parts: list[str] | None =
     ``mode`` (quick | full | smoke) overrides ``quick``; ``parts`` selects parts by name.
     ``update`` (with ``parts``) starts from DIR/bench.json of an earlier run of the same
     mode and replaces only those parts; the report lists the updates and their commands.
+    Raises CaseError (before any work) for unknown parts or an impossible update.
     """
     from .bench_report import write_figures, write_markdown
 
     out = Path(out or Path("results") / "bench")
+    mode = mode or ("quick" if quick else "full")
+    base = _check_request(out, mode, parts, update)
     out.mkdir(parents=True, exist_ok=True)
     quiet_logs()
-    mode = mode or ("quick" if quick else "full")
     plan = PLANS[mode]
     command = (f"python -m compare bench{' --quick' if quick else ''} --out {out}"
                + (f" --parts {','.join(parts)}" if parts else "") + (" --update" if update else ""))
     machine = {"python": platform.python_version(), "cpus": __import__("os").cpu_count(),
                "loadavg_start": loadavg()}
     if update:
-        if not parts:
-            raise ValueError("bench --update needs --parts (the parts to replace)")
-        res = json.loads((out / "bench.json").read_text())
-        if res.get("mode") != mode:
-            raise ValueError(f"{out / 'bench.json'} is a {res.get('mode')} run, not {mode}")
+        res = base
         # each part is credited to the run that made it: earlier updates lose these parts
         earlier = [dict(up, parts=[q for q in up["parts"] if q not in parts])
                    for up in res.get("updates", [])]

@@ -121,30 +121,8 @@ def cmd_bench(args) -> int:
     from compare.bench import main as bench_main
 
     parts = [p.strip() for p in args.parts.split(",")] if args.parts else None
-    if parts:
-        from compare.bench import PARTS
-        known = [name for name, _ in PARTS]
-        if not set(parts) <= set(known):
-            raise _input_error("--parts", f"{args.parts!r} names an unknown part",
-                               f"a comma-separated subset of {', '.join(known)}")
-    out = Path(args.out) if args.out else None
-    if args.update:
-        base = (out or Path("results") / "bench") / "bench.json"
-        if not parts:
-            raise _input_error("--update", "needs --parts", "the parts to re-run")
-        if not base.is_file():
-            raise _input_error("--update", f"{str(base)!r} does not exist",
-                               "the --out directory of an earlier bench run")
-        import json
-        try:
-            mode = json.loads(base.read_text()).get("mode")
-        except (ValueError, AttributeError):
-            raise _input_error("--update", f"{str(base)!r} is not a bench.json",
-                               "the --out directory of an earlier bench run") from None
-        if mode != ("quick" if args.quick else "full"):
-            raise _input_error("--update", f"{str(base)!r} holds a {mode} run",
-                               "the same mode (--quick or not) as that run")
-    result = bench_main(args.quick, out, parts=parts, update=args.update)
+    result = bench_main(args.quick, Path(args.out) if args.out else None, parts=parts,
+                        update=args.update)  # a bad --parts/--update: CaseError, exit 2
     return result if isinstance(result, int) else EXIT_OK
 
 
