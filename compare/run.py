@@ -64,9 +64,8 @@ class SignalGuard:
     main thread; elsewhere the guard does nothing.
     """
 
-    SIGNALS = (signal.SIGINT, signal.SIGTERM)
-
-    def __init__(self):
+    def __init__(self, signals: tuple[int, ...] = (signal.SIGINT, signal.SIGTERM)):
+        self.signals = signals
         self.depth = 0
         self.pending: int | None = None
         self._previous: dict = {}
@@ -85,7 +84,7 @@ class SignalGuard:
 
     def __enter__(self):
         if threading.current_thread() is threading.main_thread():
-            for s in self.SIGNALS:
+            for s in self.signals:
                 self._previous[s] = signal.signal(s, self._handler)
         return self
 

@@ -29,6 +29,7 @@ import itertools
 import json
 import logging
 import re
+import signal
 import sys
 import time
 import tomllib
@@ -232,7 +233,10 @@ def run_task(case_text: str, overrides: list[str], method: str, run_dir: str,
     except CaseError as e:
         return {**base, "status": "rejected", "reason": str(e)}
     except KeyboardInterrupt:  # before or after the solver loop (run_method handles its own)
-        return {**(read_run(run_dir, method) or base), "status": "interrupted",
+        row = read_run(run_dir, method)
+        if row is not None and row.get("status") == FINISHED:
+            return row  # the signal came after the run's last write: nothing was lost
+        return {**(row or base), "status": "interrupted",
                 "reason": "SIGINT before the run completed"}
     except Exception as e:
         error_file.parent.mkdir(parents=True, exist_ok=True)
@@ -370,6 +374,8 @@ def _collect(submit, tasks: list, workers: int, rows: dict, progress: _Progress,
     nothing new starts while the running ones stop and record their state (a local
     worker gets the SIGINT inside its run); a second Ctrl-C abandons them.
     """
+    from compare.run import SignalGuard
+
     queue, running, interrupted = list(reversed(tasks)), {}, False
 
     def fill():
@@ -377,28 +383,33 @@ def _collect(submit, tasks: list, workers: int, rows: dict, progress: _Progress,
             combo, method = item = queue.pop()
             running[submit(combo, method)] = item
 
-    fill()
-    while running:
-        try:
-            done, _ = cf.wait(running, return_when=cf.FIRST_COMPLETED)
-            for fut in done:
-                combo, method = running.pop(fut)
-                fill()
-                try:
-                    row = fut.result()
-                except Exception as e:  # the worker itself died or the cluster failed
-                    row = {"method": method, "status": "failed", "run": combo.name,
-                           "reason": f"{type(e).__name__}: {e}"}
-                row.update(dict(combo.values))
-                rows[combo.name, method] = row
-                save()
-                progress.update(row, len(running), len(queue))
-        except KeyboardInterrupt:
-            if interrupted:
-                raise
-            interrupted = True
-            log.warning("sweep: interrupted; waiting for the %d running runs to stop "
-                        "(Ctrl-C again to abandon them)", len(running))
+    # Ctrl-C is deferred while runs are handed out or recorded, so that no row is lost
+    with SignalGuard(signals=(signal.SIGINT,)) as guard:
+        while True:
+            try:
+                with guard.deferred():
+                    fill()
+                    if not running:
+                        break
+                done, _ = cf.wait(running, return_when=cf.FIRST_COMPLETED)
+                with guard.deferred():
+                    for fut in done:
+                        combo, method = running.pop(fut)
+                        try:
+                            row = fut.result()
+                        except Exception as e:  # the worker itself died or the cluster failed
+                            row = {"method": method, "status": "failed", "run": combo.name,
+                                   "reason": f"{type(e).__name__}: {e}"}
+                        row.update(dict(combo.values))
+                        rows[combo.name, method] = row
+                        save()
+                        progress.update(row, len(running), len(queue))
+            except KeyboardInterrupt:
+                if interrupted:
+                    raise
+                interrupted = True
+                log.warning("sweep: interrupted; waiting for the %d running runs to stop "
+                            "(Ctrl-C again to abandon them)", len(running))
     return interrupted
 
 

@@ -308,3 +308,31 @@ def test_ctrl_c_stops_the_sweep_and_a_rerun_resumes_it(tmp_path, caplog):
     assert "1 already finished, 0 rejected, 1 to run" in caplog.text
     assert [r["status"] for r in rows] == ["finished", "finished"]
     assert fast.stat().st_mtime_ns == stamp
+
+
+def test_ctrl_c_while_a_finished_run_is_recorded_loses_no_row():
+    """The race CI once hit: SIGINT arriving while the parent records a finished run
+    (here: inside save()) must neither drop that row nor start the queued runs."""
+    import concurrent.futures as cf
+    import signal
+
+    from compare.sweep import _collect, _Progress
+
+    combos = combinations({"mesh.size": ["10", "5", "2.5"]})
+    submitted, rows, saves = [], {}, []
+
+    def submit(combo, method):
+        submitted.append(combo.name)
+        fut = cf.Future()
+        fut.set_result({"method": method, "status": "finished", "run": combo.name})
+        return fut
+
+    def save():
+        saves.append(len(rows))
+        if len(saves) == 1:
+            os.kill(os.getpid(), signal.SIGINT)
+
+    interrupted = _collect(submit, [(c, "fem") for c in combos], 1, rows, _Progress(3), save)
+    assert interrupted
+    assert submitted == [combos[0].name]  # nothing new started after the Ctrl-C
+    assert rows[combos[0].name, "fem"]["status"] == "finished" and saves == [1]
