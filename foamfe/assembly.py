@@ -137,18 +137,22 @@ class PointOperator:
             test.append((rows_t, np.ascontiguousarray(Tt).reshape(G, k, -1)))
         return trial, test
 
-    def local_blocks(self, C: np.ndarray, groups: np.ndarray | None = None) -> np.ndarray:
+    def local_blocks(self, C: np.ndarray, groups: np.ndarray | None = None,
+                     out: np.ndarray | None = None) -> np.ndarray:
         """(2, 2, ngroups, k, k) group sums of w D^T C D, split by direction:
         ``out[a, b, g, i, j]`` couples u_a of node i to u_b of node j of group g's row.
 
         .. math:: K_{ab} = \\sum_{p \\in g} T_{a,p}^T\\, (w_p C_p)_{[rows_a, rows_b]}\\, G_{b,p}
+
+        ``out`` is an array of that shape to write into: EFG's are hundreds of MB, and a
+        fresh one pays its page faults on every call.
         """
         p = self._points(groups)
         trial, test = self._split
         wC = C[p] * self.points.weight[p, None, None]
         k = self.D.shape[2] // 2
         ng = len(self.dofs) if groups is None else len(groups)
-        out = np.empty((2, 2, ng, k, k))
+        out = np.empty((2, 2, ng, k, k)) if out is None else out
         for b, (rows_b, Gb) in enumerate(trial):
             Gbp = Gb[p]
             for a, (rows_a, Ta) in enumerate(test):
@@ -184,9 +188,10 @@ class Assembly:
     .. math:: \\mathrm{pos}(2I + a, 2J + b) = 4 p_I + 2 a\\, \\deg I + 2 r_{IJ} + b,
 
     with :math:`p_I` the node pattern's row pointer and :math:`r_{IJ}` the rank of J
-    in row I. Sorting the node pairs (a quarter of the DOF pairs) builds the pattern;
-    each entry of :meth:`PointOperator.local_blocks` keeps its CSR position, so
-    ``matrix`` is one sparse product (or one bincount) per operator.
+    in row I. The node pattern (a quarter of the DOF pairs) is a sparse product; each
+    local entry keeps its node pair (long rows, :meth:`PointOperator.local_blocks`) or
+    its CSR position (short rows, :meth:`PointOperator.local_matrix`), so ``matrix`` is
+    a few sparse products (or bincounts) per operator.
 
     Parameters
     ----------
@@ -198,16 +203,26 @@ class Assembly:
         self.ndofs = ndofs
         self.operators = operators
         nn = (ndofs + 1) // 2
-        keys = {}
-        # node-pair keys: int32 when they fit (a quarter of the DOF pairs to sort)
+        # node pattern: I couples to J when both lie in one group's row, i.e. the
+        # non-zeros of B^T B for the group-node incidence B (rows sorted by column)
+        rows = {name: op.dofs[:, 0::2] // 2 for name, op in operators.items()}  # (G, k)
+        pattern = sp.csr_matrix((nn, nn))
+        for r in rows.values():
+            B = sp.csr_matrix((np.ones(r.size), r.ravel(), np.arange(0, r.size + 1, r.shape[1])),
+                              shape=(r.shape[0], nn))
+            pattern = pattern + B.T @ B
+        pattern.sort_indices()
+        nptr, J = pattern.indptr, pattern.indices
+        deg = np.diff(nptr)
+        I = np.repeat(np.arange(nn), deg)
+        # node-pair keys, ascending; int32 when they fit
         key_type = np.int32 if nn * nn < 2**31 else np.int64
-        for name, op in operators.items():
-            rows = (op.dofs[:, 0::2] // 2).astype(key_type)  # (ngroups, k) node ids
-            keys[name] = (rows[:, :, None] * key_type(nn) + rows[:, None, :]).ravel()
-        uniq, inverse = np.unique(np.concatenate(list(keys.values())), return_inverse=True)
-        I, J = np.divmod(uniq.astype(np.int64), nn)
-        deg = np.bincount(I, minlength=nn)
-        nptr = np.concatenate([[0], np.cumsum(deg)])
+        uniq = I.astype(key_type) * key_type(nn) + J.astype(key_type)
+        inverse = {}  # node-pair index of every local pair (group, i, j) of each operator
+        for name, r in rows.items():
+            r = r.astype(key_type)
+            inverse[name] = np.searchsorted(uniq, (r[:, :, None] * key_type(nn)
+                                                   + r[:, None, :]).ravel())
         self.nnz = 4 * len(uniq)
         idx_type = np.int32 if self.nnz < 2**31 else np.int64
         base = (4 * nptr[I] + 2 * (np.arange(len(uniq)) - nptr[I])).astype(idx_type)
@@ -221,50 +236,57 @@ class Assembly:
         self.indices = np.empty(self.nnz, dtype=idx_type)
         for ab, p in enumerate(pos):
             self.indices[p] = 2 * J + ab % 2
-        # CSR position of every local entry: (a, b, group, i, j) for operators with long
-        # rows (local_blocks), (group, i, a, j, b) for short ones (local_matrix); bincount
-        # wants intp indices, so small maps are stored as intp (no conversion per call)
-        total = sum(4 * len(k) for k in keys.values())
-        map_type = np.intp if total <= 2**23 else idx_type
-        bounds = np.cumsum([0] + [len(k) for k in keys.values()])
-        self._maps, self._blocks = {}, {}
-        for (name, op), lo, hi in zip(operators.items(), bounds[:-1], bounds[1:]):
+        # where every local entry goes. Long rows (local_blocks, (a, b, group, i, j)):
+        # to its node pair, summed there for the four direction blocks at once, then
+        # placed at the pairs' four CSR positions (a quarter of the index memory and of
+        # the scatter's random writes). Short rows (local_matrix, (group, i, a, j, b)):
+        # straight to the CSR position. bincount wants intp indices, so small maps are
+        # stored as intp (no conversion per call).
+        total = sum(len(v) for v in inverse.values())
+        map_type = np.intp if 4 * total <= 2**23 else idx_type
+        self._pair_pos = pos
+        self._targets: dict[str, tuple[np.ndarray, int]] = {}
+        self._blocks: dict[str, bool] = {}
+        for name, op in operators.items():
             G, m = op.dofs.shape
-            node_pos = inverse[lo:hi]
-            # blocks need the sparse scatter: a bincount over them sweeps the data four
-            # times (measured at 26k EFG DOFs: 0.75 s against 0.62 s interleaved)
-            self._blocks[name] = blocks = (m // 2 >= self.BLOCKS_MIN_ROW
-                                           and 4 * (hi - lo) <= self.SPARSE_SCATTER_MAX)
+            node_pos = inverse[name]
+            self._blocks[name] = blocks = m // 2 >= self.BLOCKS_MIN_ROW
             if blocks:
-                where = np.empty((4, hi - lo), dtype=map_type)
-                for ab, p in enumerate(pos):
-                    where[ab] = p[node_pos]
+                self._targets[name] = (node_pos.astype(map_type), len(uniq))
             else:
                 node_pos = node_pos.reshape(G, m // 2, m // 2)
                 where = np.empty((G, m // 2, 2, m // 2, 2), dtype=map_type)
                 for ab, p in enumerate(pos):
                     where[:, :, ab // 2, :, ab % 2] = p[node_pos]
-            self._maps[name] = where.ravel()
+                self._targets[name] = (where.ravel(), self.nnz)
         self._scatter: dict[str, sp.csr_matrix | None] = {}
+        self._buffers: dict[str, np.ndarray] = {}
 
     #: shortest row (nodes per group) assembled by direction blocks (measured: EFG rows
     #: of 30-60 nodes gain 1.3-1.8x, FEM rows of 6 lose 1.4x to the per-block overhead)
     BLOCKS_MIN_ROW = 12
 
-    #: largest number of local entries scattered by a sparse matrix-vector product
-    #: (12 bytes per entry kept; faster than bincount, whose scatter misses cache)
-    SPARSE_SCATTER_MAX = 2**24
+    #: largest number of scatter targets kept as a sparse matrix (12 bytes each; its
+    #: product gathers without write conflicts and beats bincount, whose writes miss
+    #: cache: measured on the EFG indentation, 29M local entries, 0.077 s against 0.16 s)
+    SPARSE_SCATTER_MAX = 2**25
+
+    def _buffer(self, name: str) -> np.ndarray:
+        """The reused output array of ``local_blocks`` over all groups of ``name``."""
+        if name not in self._buffers:
+            G, m = self.operators[name].dofs.shape
+            self._buffers[name] = np.empty((2, 2, G, m // 2, m // 2))
+        return self._buffers[name]
 
     def _scatter_matrix(self, name: str) -> sp.csr_matrix | None:
-        """S (nnz, entries) with one 1 per column at the entry's CSR position, so that
-        the matrix data are :math:`S v` (rows gather their entries: no write
-        conflicts); None for maps too large to keep twice."""
+        """S (targets, entries) with one 1 per column at the entry's target (node pair or
+        CSR position), so that the sums are :math:`S v`; None when too large to keep."""
         if name not in self._scatter:
-            where = self._maps[name]
+            target, size = self._targets[name]
             S = None
-            if len(where) <= self.SPARSE_SCATTER_MAX:
-                S = sp.csc_matrix((np.ones(len(where)), where, np.arange(len(where) + 1)),
-                                  shape=(self.nnz, len(where))).tocsr()
+            if len(target) <= self.SPARSE_SCATTER_MAX:
+                S = sp.csc_matrix((np.ones(len(target)), target, np.arange(len(target) + 1)),
+                                  shape=(size, len(target))).tocsr()
             self._scatter[name] = S
         return self._scatter[name]
 
@@ -283,18 +305,25 @@ class Assembly:
         """Global CSR matrix :math:`\\sum_p w_p D_p^T C_p D_p` in the fixed pattern."""
         data = np.zeros(self.nnz)
         for name, C in contributions.items():
-            op = self.operators[name]
+            op, blocks = self.operators[name], self._blocks[name]
             groups = op.active_groups(C)
-            local = op.local_blocks if self._blocks[name] else op.local_matrix
-            if groups is None:
-                values = local(C).ravel()
-                S = self._scatter_matrix(name)
-                data += S @ values if S is not None else np.bincount(self._maps[name], values,
-                                                                       self.nnz)
-            elif groups.size:
-                where = self._maps[name].reshape(4 if self._blocks[name] else 1, len(op.dofs),
-                                                 -1)[:, groups]
-                data += np.bincount(where.ravel(), local(C, groups).ravel(), self.nnz)
+            if groups is not None and groups.size == 0:
+                continue
+            if blocks and groups is None:
+                values = op.local_blocks(C, out=self._buffer(name))
+            else:
+                values = (op.local_blocks if blocks else op.local_matrix)(C, groups)
+            values = values.reshape(4 if blocks else 1, -1)
+            target, size = self._targets[name]
+            S = self._scatter_matrix(name) if groups is None else None
+            if groups is not None:
+                target = target.reshape(len(op.dofs), -1)[groups].ravel()
+            sums = [S @ v if S is not None else np.bincount(target, v, size) for v in values]
+            if blocks:
+                for p, v in zip(self._pair_pos, sums):
+                    data[p] += v
+            else:
+                data += sums[0]
         return sp.csr_matrix((data, self.indices, self.indptr), shape=(self.ndofs,) * 2)
 
 

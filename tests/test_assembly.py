@@ -50,11 +50,11 @@ def _reference(ndofs: int, ops: dict, C: dict) -> sp.csr_matrix:
 
 
 @pytest.fixture(params=[(1, 2**24), (1, 0), (10**6, 2**24), (10**6, 0)],
-                ids=["blocks-sparse", "large-map-interleaved", "interleaved-sparse",
+                ids=["blocks-sparse", "blocks-bincount", "interleaved-sparse",
                      "interleaved-bincount"])
 def paths(request, monkeypatch):
-    """Both local layouts (direction blocks / interleaved) and both scatters (a map too
-    large for the sparse scatter falls back to the interleaved layout)."""
+    """Both local layouts (direction blocks / interleaved) and both scatters (a sparse
+    product, or bincount for maps too large to keep as a matrix)."""
     monkeypatch.setattr(Assembly, "BLOCKS_MIN_ROW", request.param[0])
     monkeypatch.setattr(Assembly, "SPARSE_SCATTER_MAX", request.param[1])
 
