@@ -112,57 +112,100 @@ class PointOperator:
         v = np.einsum("pcd,pc->pd", self.D_test[p], ws)
         return v.reshape(-1, self.group, v.shape[1]).sum(axis=1)
 
+    #: the widths of :attr:`width_classes` are multiples of this
+    WIDTH_STEP = 8
+
     @functools.cached_property
-    def _split(self):
-        """Compact operators per displacement direction a (u_r: a = 0, u_z: a = 1).
+    def width_classes(self) -> list[tuple[np.ndarray, int]]:
+        """Groups by the length of their row without padding, rounded up to a multiple
+        of :attr:`WIDTH_STEP`: [(group ids, width)], so that the long-row products skip
+        the padding (EFG rows of a graded mesh are half padding: 44 % of the entries of
+        the indentation case are useful). Padding repeats a row's first node at its end;
+        if any row is padded otherwise, all groups form one class of the full width.
+        """
+        nodes = self.dofs[:, 0::2]
+        G, k = nodes.shape
+        pad = np.zeros(nodes.shape, dtype=bool)
+        pad[:, 1:] = nodes[:, 1:] == nodes[:, :1]
+        length = k - pad.sum(axis=1)
+        if not np.array_equal(pad, np.arange(k) >= np.maximum(length, 1)[:, None]):
+            return [(np.arange(G), k)]
+        width = np.minimum(-(-length // self.WIDTH_STEP) * self.WIDTH_STEP, k)
+        return [(np.flatnonzero(width == w), int(w)) for w in np.unique(width)]
+
+    def _direction_operators(self, groups: np.ndarray | None, width: int):
+        """Compact operators per displacement direction a (u_r: a = 0, u_z: a = 1) of the
+        given groups (None: all), their rows cut to the first ``width`` nodes.
 
         Column 2i + a of D acts on u_a of node i, and only some rows of D touch each
         direction (for F: rows RR, RZ, TT on u_r; ZR, ZZ on u_z), so
         :math:`K_{ab} = \\sum_p T_{a,p}^T (w C_p)_{[rows_a, rows_b]} G_{b,p}` with the
         non-zero rows only: half the work of the interleaved product. Returns
-        ((rows_a, G_a (n, n_a, k)) for a = 0, 1) for the trial operator and
-        ((rows_a, T_a (ngroups, k, group n_a)) ...) for the test operator, each T_a
+        ((rows_a, G_a (n, n_a, width)) for a = 0, 1) for the trial operator and
+        ((rows_a, T_a (ngroups, width, group n_a)) ...) for the test operator, each T_a
         stacking the group's points along its last axis.
         """
-        n, _, m = self.D.shape
-        k, G = m // 2, n // self.group
+        p = self._points(groups)
         trial, test = [], []
         for a in range(2):
-            Da = self.D[:, :, a::2]
+            Da = self.D[p][:, :, a::2][:, :, :width]
             rows = np.flatnonzero(np.any(Da != 0, axis=(0, 2)))
             trial.append((rows, np.ascontiguousarray(Da[:, rows])))
-            Ta = self.D_test[:, :, a::2]
+            Ta = self.D_test[p][:, :, a::2][:, :, :width]
             rows_t = np.flatnonzero(np.any(Ta != 0, axis=(0, 2)))
-            Tt = Ta[:, rows_t].reshape(G, self.group, len(rows_t), k).transpose(0, 3, 1, 2)
-            test.append((rows_t, np.ascontiguousarray(Tt).reshape(G, k, -1)))
+            Tt = Ta[:, rows_t].reshape(-1, self.group, len(rows_t), width).transpose(0, 3, 1, 2)
+            test.append((rows_t, np.ascontiguousarray(Tt).reshape(len(Tt), width, -1)))
         return trial, test
 
+    @functools.cached_property
+    def _split(self):
+        """:meth:`_direction_operators` of all groups at the full row width."""
+        return self._direction_operators(None, self.D.shape[2] // 2)
+
+    @functools.cached_property
+    def _class_split(self):
+        """:meth:`_direction_operators` of each of the :attr:`width_classes`."""
+        return [self._direction_operators(g, w) for g, w in self.width_classes]
+
+    @staticmethod
+    def _blocks(wC: np.ndarray, trial, test, out: np.ndarray) -> np.ndarray:
+        """out[a, b] = sum over each group's points of T_a^T (wC)[rows_a, rows_b] G_b."""
+        for b, (rows_b, Gb) in enumerate(trial):
+            for a, (rows_a, Ta) in enumerate(test):
+                if len(rows_a) == 0 or len(rows_b) == 0:
+                    out[a, b] = 0.0
+                    continue
+                X = np.matmul(wC[:, rows_a[:, None], rows_b], Gb)    # (n, n_a, k)
+                np.matmul(Ta, X.reshape(len(Ta), -1, X.shape[-1]), out=out[a, b])
+        return out
+
     def local_blocks(self, C: np.ndarray, groups: np.ndarray | None = None,
-                     out: np.ndarray | None = None) -> np.ndarray:
+                     out: np.ndarray | None = None, width_class: int | None = None
+                     ) -> np.ndarray:
         """(2, 2, ngroups, k, k) group sums of w D^T C D, split by direction:
         ``out[a, b, g, i, j]`` couples u_a of node i to u_b of node j of group g's row.
 
         .. math:: K_{ab} = \\sum_{p \\in g} T_{a,p}^T\\, (w_p C_p)_{[rows_a, rows_b]}\\, G_{b,p}
 
-        ``out`` is an array of that shape to write into: EFG's are hundreds of MB, and a
-        fresh one pays its page faults on every call.
+        ``width_class`` i instead restricts to the groups of ``width_classes[i]`` and
+        their rows to its width. ``out`` is an array of the result's shape to write into:
+        EFG's are hundreds of MB, and a fresh one pays its page faults on every call.
         """
+        if width_class is not None:
+            groups, k = self.width_classes[width_class]
+            trial, test = self._class_split[width_class]
+        else:
+            k = self.D.shape[2] // 2
+            trial, test = self._split
+            if groups is not None:
+                p = self._points(groups)
+                trial = [(rows, Gb[p]) for rows, Gb in trial]
+                test = [(rows, Ta[groups]) for rows, Ta in test]
         p = self._points(groups)
-        trial, test = self._split
         wC = C[p] * self.points.weight[p, None, None]
-        k = self.D.shape[2] // 2
         ng = len(self.dofs) if groups is None else len(groups)
         out = np.empty((2, 2, ng, k, k)) if out is None else out
-        for b, (rows_b, Gb) in enumerate(trial):
-            Gbp = Gb[p]
-            for a, (rows_a, Ta) in enumerate(test):
-                if len(rows_a) == 0 or len(rows_b) == 0:
-                    out[a, b] = 0.0
-                    continue
-                X = np.matmul(wC[:, rows_a[:, None], rows_b], Gbp)    # (n, n_a, k)
-                np.matmul(Ta if groups is None else Ta[groups], X.reshape(ng, -1, k),
-                          out=out[a, b])
-        return out
+        return self._blocks(wC, trial, test, out)
 
     def local_matrix(self, C: np.ndarray, groups: np.ndarray | None = None) -> np.ndarray:
         """(ngroups, 2k, 2k) group sums of w D^T C D for point matrices C (n, c, c),
@@ -236,31 +279,35 @@ class Assembly:
         self.indices = np.empty(self.nnz, dtype=idx_type)
         for ab, p in enumerate(pos):
             self.indices[p] = 2 * J + ab % 2
-        # where every local entry goes. Long rows (local_blocks, (a, b, group, i, j)):
-        # to its node pair, summed there for the four direction blocks at once, then
-        # placed at the pairs' four CSR positions (a quarter of the index memory and of
-        # the scatter's random writes). Short rows (local_matrix, (group, i, a, j, b)):
-        # straight to the CSR position. bincount wants intp indices, so small maps are
+        # where every local entry goes. Long rows (local_blocks, (a, b, group, i, j), per
+        # width class): to its node pair, summed there for the four direction blocks at
+        # once, then placed at the pairs' four CSR positions (a quarter of the index
+        # memory and of the scatter's random writes). Short rows (local_matrix, (group,
+        # i, a, j, b)): straight to the CSR position. Keys (name, class), class None for
+        # all groups at full width. bincount wants intp indices, so small maps are
         # stored as intp (no conversion per call).
         total = sum(len(v) for v in inverse.values())
         map_type = np.intp if 4 * total <= 2**23 else idx_type
         self._pair_pos = pos
-        self._targets: dict[str, tuple[np.ndarray, int]] = {}
+        self._targets: dict[tuple, tuple[np.ndarray, int]] = {}
         self._blocks: dict[str, bool] = {}
         for name, op in operators.items():
             G, m = op.dofs.shape
-            node_pos = inverse[name]
+            node_pos = inverse[name].astype(map_type)
             self._blocks[name] = blocks = m // 2 >= self.BLOCKS_MIN_ROW
             if blocks:
-                self._targets[name] = (node_pos.astype(map_type), len(uniq))
+                self._targets[name, None] = (node_pos, len(uniq))
+                square = node_pos.reshape(G, m // 2, m // 2)
+                for i, (groups, w) in enumerate(op.width_classes):
+                    self._targets[name, i] = (square[groups, :w, :w].ravel(), len(uniq))
             else:
                 node_pos = node_pos.reshape(G, m // 2, m // 2)
                 where = np.empty((G, m // 2, 2, m // 2, 2), dtype=map_type)
                 for ab, p in enumerate(pos):
                     where[:, :, ab // 2, :, ab % 2] = p[node_pos]
-                self._targets[name] = (where.ravel(), self.nnz)
-        self._scatter: dict[str, sp.csr_matrix | None] = {}
-        self._buffers: dict[str, np.ndarray] = {}
+                self._targets[name, None] = (where.ravel(), self.nnz)
+        self._scatter: dict[tuple, sp.csr_matrix | None] = {}
+        self._buffers: dict[tuple, np.ndarray] = {}
 
     #: shortest row (nodes per group) assembled by direction blocks (measured: EFG rows
     #: of 30-60 nodes gain 1.3-1.8x, FEM rows of 6 lose 1.4x to the per-block overhead)
@@ -271,24 +318,24 @@ class Assembly:
     #: cache: measured on the EFG indentation, 29M local entries, 0.077 s against 0.16 s)
     SPARSE_SCATTER_MAX = 2**25
 
-    def _buffer(self, name: str) -> np.ndarray:
-        """The reused output array of ``local_blocks`` over all groups of ``name``."""
-        if name not in self._buffers:
-            G, m = self.operators[name].dofs.shape
-            self._buffers[name] = np.empty((2, 2, G, m // 2, m // 2))
-        return self._buffers[name]
+    def _buffer(self, key: tuple) -> np.ndarray:
+        """The reused output array of ``local_blocks`` for ``key`` = (name, width class)."""
+        if key not in self._buffers:
+            groups, w = self.operators[key[0]].width_classes[key[1]]
+            self._buffers[key] = np.empty((2, 2, len(groups), w, w))
+        return self._buffers[key]
 
-    def _scatter_matrix(self, name: str) -> sp.csr_matrix | None:
+    def _scatter_matrix(self, key: tuple) -> sp.csr_matrix | None:
         """S (targets, entries) with one 1 per column at the entry's target (node pair or
         CSR position), so that the sums are :math:`S v`; None when too large to keep."""
-        if name not in self._scatter:
-            target, size = self._targets[name]
+        if key not in self._scatter:
+            target, size = self._targets[key]
             S = None
             if len(target) <= self.SPARSE_SCATTER_MAX:
                 S = sp.csc_matrix((np.ones(len(target)), target, np.arange(len(target) + 1)),
                                   shape=(size, len(target))).tocsr()
-            self._scatter[name] = S
-        return self._scatter[name]
+            self._scatter[key] = S
+        return self._scatter[key]
 
     def vector(self, contributions: dict[str, np.ndarray]) -> np.ndarray:
         """Global vector :math:`\\sum_p w_p D_p^T s_p` from point values s (n, c)."""
@@ -301,29 +348,38 @@ class Assembly:
                 out += np.bincount(dofs.ravel(), op.local_vector(s, groups).ravel(), self.ndofs)
         return out
 
+    def _add(self, data: np.ndarray, pairs: np.ndarray, key: tuple, values: np.ndarray,
+             groups: np.ndarray | None = None) -> None:
+        """Sum local values of ``key`` (of the given groups: None for all) into the CSR
+        ``data`` (short rows) or the node-pair sums ``pairs`` (4, pairs) (long rows)."""
+        blocks = self._blocks[key[0]]
+        target, size = self._targets[key]
+        S = self._scatter_matrix(key) if groups is None else None
+        if groups is not None:
+            target = target.reshape(len(self.operators[key[0]].dofs), -1)[groups].ravel()
+        for acc, v in zip(pairs if blocks else [data], values.reshape(4 if blocks else 1, -1)):
+            acc += S @ v if S is not None else np.bincount(target, v, size)
+
     def matrix(self, contributions: dict[str, np.ndarray]) -> sp.csr_matrix:
         """Global CSR matrix :math:`\\sum_p w_p D_p^T C_p D_p` in the fixed pattern."""
         data = np.zeros(self.nnz)
+        pairs = np.zeros((4, self.nnz // 4))
         for name, C in contributions.items():
             op, blocks = self.operators[name], self._blocks[name]
             groups = op.active_groups(C)
             if groups is not None and groups.size == 0:
                 continue
-            if blocks and groups is None:
-                values = op.local_blocks(C, out=self._buffer(name))
+            if not blocks:
+                self._add(data, pairs, (name, None), op.local_matrix(C, groups), groups)
+            elif groups is not None:
+                self._add(data, pairs, (name, None), op.local_blocks(C, groups), groups)
             else:
-                values = (op.local_blocks if blocks else op.local_matrix)(C, groups)
-            values = values.reshape(4 if blocks else 1, -1)
-            target, size = self._targets[name]
-            S = self._scatter_matrix(name) if groups is None else None
-            if groups is not None:
-                target = target.reshape(len(op.dofs), -1)[groups].ravel()
-            sums = [S @ v if S is not None else np.bincount(target, v, size) for v in values]
-            if blocks:
-                for p, v in zip(self._pair_pos, sums):
-                    data[p] += v
-            else:
-                data += sums[0]
+                for i in range(len(op.width_classes)):
+                    out = op.local_blocks(C, out=self._buffer((name, i)), width_class=i)
+                    self._add(data, pairs, (name, i), out)
+        if any(self._blocks[name] for name in contributions):
+            for p, v in zip(self._pair_pos, pairs):
+                data[p] += v
         return sp.csr_matrix((data, self.indices, self.indptr), shape=(self.ndofs,) * 2)
 
 

@@ -49,14 +49,34 @@ def _reference(ndofs: int, ops: dict, C: dict) -> sp.csr_matrix:
     return K
 
 
-@pytest.fixture(params=[(1, 2**24), (1, 0), (10**6, 2**24), (10**6, 0)],
-                ids=["blocks-sparse", "blocks-bincount", "interleaved-sparse",
-                     "interleaved-bincount"])
+@pytest.fixture(params=[(1, 2**24, 8), (1, 2**24, 2), (1, 0, 8), (10**6, 2**24, 8),
+                        (10**6, 0, 8)],
+                ids=["blocks-sparse", "blocks-sparse-narrow-classes", "blocks-bincount",
+                     "interleaved-sparse", "interleaved-bincount"])
 def paths(request, monkeypatch):
-    """Both local layouts (direction blocks / interleaved) and both scatters (a sparse
-    product, or bincount for maps too large to keep as a matrix)."""
+    """Both local layouts (direction blocks / interleaved), both scatters (a sparse
+    product, or bincount for maps too large to keep as a matrix) and, for blocks, wide
+    and narrow row-width classes (padded rows then fall into up to 5 classes)."""
     monkeypatch.setattr(Assembly, "BLOCKS_MIN_ROW", request.param[0])
     monkeypatch.setattr(Assembly, "SPARSE_SCATTER_MAX", request.param[1])
+    monkeypatch.setattr(PointOperator, "WIDTH_STEP", request.param[2])
+
+
+def test_width_classes_cover_every_group_and_skip_only_padding():
+    rng = np.random.default_rng(5)
+    op = PointOperator.deformation_gradient(_point_set(rng, 40, groups=30, group=7, k=20,
+                                                       pad=True))
+    rows = op.dofs[:, 0::2]
+    classes = op.width_classes
+    assert len(classes) > 1
+    assert np.array_equal(np.sort(np.concatenate([g for g, _ in classes])), np.arange(30))
+    for groups, w in classes:
+        assert w % PointOperator.WIDTH_STEP == 0 or w == rows.shape[1]
+        assert np.all(rows[groups, w:] == rows[groups, :1])  # only padding is cut
+    rows[3, 5] = rows[3, 0]  # padding inside a row: no classes
+    op.dofs[:, 0::2], op.dofs[:, 1::2] = rows, rows + 1
+    op.__dict__.pop("width_classes")
+    assert [w for _, w in op.width_classes] == [20]
 
 
 @pytest.mark.parametrize("pad", [False, True])
