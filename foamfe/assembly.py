@@ -194,14 +194,14 @@ class PointOperator:
         if width_class is not None:
             groups, k = self.width_classes[width_class]
             trial, test = self._class_split[width_class]
+            p = self._points(groups)
         else:
             k = self.D.shape[2] // 2
             trial, test = self._split
+            p = self._points(groups)
             if groups is not None:
-                p = self._points(groups)
                 trial = [(rows, Gb[p]) for rows, Gb in trial]
                 test = [(rows, Ta[groups]) for rows, Ta in test]
-        p = self._points(groups)
         wC = C[p] * self.points.weight[p, None, None]
         ng = len(self.dofs) if groups is None else len(groups)
         out = np.empty((2, 2, ng, k, k)) if out is None else out
@@ -315,7 +315,7 @@ class Assembly:
 
     #: largest number of scatter targets kept as a sparse matrix (12 bytes each; its
     #: product gathers without write conflicts and beats bincount, whose writes miss
-    #: cache: measured on the EFG indentation, 29M local entries, 0.077 s against 0.16 s)
+    #: cache: 29M local entries of the EFG indentation, 0.077 s against 0.092 s)
     SPARSE_SCATTER_MAX = 2**25
 
     def _buffer(self, key: tuple) -> np.ndarray:
