@@ -165,9 +165,10 @@ def test_states_without_a_return_are_flagged():
 
 
 def test_substepping_recovers_local_failures():
-    """With a crippled local solver the single step fails; substeps recover it."""
-    weak = CrushableFoam(PRM, analytic_hardening(PRM), max_iter=6, substeps=(4, 16))
-    F = np.tile([1.0, 0.1, 0.0, 0.7, 1.0], (3, 1))
+    """With a crippled local solver the single step fails; substeps recover it (a 70 %
+    compression step: 3 local iterations are too few for it, enough for its substeps)."""
+    weak = CrushableFoam(PRM, analytic_hardening(PRM), max_iter=3, substeps=(4, 16))
+    F = np.tile([1.0, 0.1, 0.0, 0.3, 1.0], (3, 1))
     F[:, 1] += [0.0, 0.05, 0.1]
     single = weak.update_nosub(F, weak.initial_state(3))
     assert single.failed.all()
@@ -175,7 +176,7 @@ def test_substepping_recovers_local_failures():
     assert not upd.failed.any() and upd.plastic.all()
     check_state(weak, F, upd)
     # tangent at recovered points: central differences of the substepped map
-    ref = CrushableFoam(PRM, analytic_hardening(PRM), max_iter=6, substeps=(4, 16))
+    ref = CrushableFoam(PRM, analytic_hardening(PRM), max_iter=3, substeps=(4, 16))
     h = 1e-6
     for c in range(5):
         Fp, Fm = F.copy(), F.copy()
