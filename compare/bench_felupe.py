@@ -259,6 +259,14 @@ def compare_peer(dofs_list: list[int], tol: float = 1e-6,
     """
     from .bench_common import cylinder_divisions
 
+    # untimed warm-up of both codes with each solver on a small mesh: the first run in a
+    # process pays imports and first calls (0.78 s of pypardiso measured), not the method
+    for solver in solvers:
+        for run in (run_ours, run_felupe):
+            try:
+                run(4, 8, tol, solver)
+            except Exception:  # noqa: BLE001 - a timed run below records any failure
+                pass
     rows, sizes, failures = [], [], []
     for dofs in dofs_list:
         nr, nz = cylinder_divisions(dofs)
