@@ -21,8 +21,17 @@ def pardiso_available() -> bool:
     return True
 
 
-def _new_pardiso_solver():
-    """A pypardiso solver for real non-symmetric matrices (mtype 11).
+def structurally_symmetric(K: sp.csr_matrix) -> bool:
+    """Whether the sparsity pattern of K equals that of K^T (explicit zeros included)."""
+    S = K if K.has_sorted_indices else K.sorted_indices()
+    T = K.T.tocsr()
+    T.sort_indices()
+    return np.array_equal(S.indptr, T.indptr) and np.array_equal(S.indices, T.indices)
+
+
+def _new_pardiso_solver(mtype: int):
+    """A pypardiso solver for real matrices of pardiso type ``mtype``: 1 (structurally
+    symmetric) or 11 (general non-symmetric).
 
     pypardiso locates mkl_rt anew for every solver (``find_library`` and a recursive
     glob of the environment: 0.35 s measured here); the library its module-level
@@ -32,10 +41,10 @@ def _new_pardiso_solver():
 
     path = getattr(getattr(pypardiso.ps, "libmkl", None), "_name", None)
     if path is None or "PYPARDISO_MKL_RT" in os.environ:
-        return pypardiso.PyPardisoSolver(mtype=11)
+        return pypardiso.PyPardisoSolver(mtype=mtype)
     os.environ["PYPARDISO_MKL_RT"] = path
     try:
-        return pypardiso.PyPardisoSolver(mtype=11)
+        return pypardiso.PyPardisoSolver(mtype=mtype)
     finally:
         del os.environ["PYPARDISO_MKL_RT"]
 
@@ -97,14 +106,25 @@ class LinearSolver:
         numerically (phase 23)."""
         from pypardiso.pardiso_wrapper import PyPardisoError
 
-        if self._pardiso is None:
-            self._pardiso = _new_pardiso_solver()
+        new_pattern = self._pattern is None or not (
+            np.array_equal(self._pattern[0], K.indptr)
+            and np.array_equal(self._pattern[1], K.indices))
+        if new_pattern:
+            # a structurally symmetric pattern (every tangent here: node pairs both ways)
+            # skips the weighted matching of the general type: measured 13 % faster on the
+            # EFG indentation tangent, 27-43 % on FEM at 26k DOFs, residuals ~1e-15 both;
+            # type 1 on a non-symmetric pattern is undefined (pardiso crashed)
+            mtype = 1 if structurally_symmetric(K) else 11
+            if self._pardiso is not None and self._pardiso.mtype != mtype:
+                self._pardiso.free_memory(everything=True)
+                self._pardiso = None
+            if self._pardiso is None:
+                self._pardiso = _new_pardiso_solver(mtype)
         ps = self._pardiso
         ps._check_A(K)
         b = ps._check_b(K, b)
         try:
-            if self._pattern is None or not (np.array_equal(self._pattern[0], K.indptr)
-                                             and np.array_equal(self._pattern[1], K.indices)):
+            if new_pattern:
                 ps.set_phase(11)
                 ps._call_pardiso(K, b)
                 self._pattern = (K.indptr.copy(), K.indices.copy())

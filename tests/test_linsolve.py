@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 import scipy.sparse as sp
 
-from foamfe.linsolve import LinearSolver, pardiso_available
+from foamfe.linsolve import LinearSolver, pardiso_available, structurally_symmetric
 
 KINDS = ["superlu"] + (["pardiso"] if pardiso_available() else [])
 
@@ -36,6 +36,31 @@ def test_solves_with_new_values_and_new_pattern(kind):
     B = _matrix(rng, 150)  # another size and pattern: a new analysis
     b = rng.standard_normal(150)
     assert np.linalg.norm(B @ solver.solve(B, b) - b) <= 1e-10 * np.linalg.norm(b)
+
+
+def test_structurally_symmetric():
+    A = _matrix(np.random.default_rng(2), 60)
+    assert not structurally_symmetric(A)
+    S = A + A.T
+    S.data[:] = np.random.default_rng(3).standard_normal(S.nnz)  # values stay non-symmetric
+    assert structurally_symmetric(S.tocsr())
+
+
+@pytest.mark.skipif(not pardiso_available(), reason="pypardiso not installed")
+def test_pardiso_type_follows_the_pattern():
+    """Structurally symmetric patterns (all tangents) use pardiso type 1, any other
+    type 11; one solver switches between them and solves both correctly."""
+    rng = np.random.default_rng(4)
+    solver = LinearSolver("pardiso")
+    A = _matrix(rng, 80)
+    S = (A + A.T).tocsr()
+    S.data = rng.uniform(-1, 1, S.nnz)
+    S = (S + sp.diags(np.abs(S).sum(axis=1).A1 + 1.0)).tocsr()
+    for M, mtype in ((S, 1), (A, 11), (S, 1)):
+        b = rng.standard_normal(M.shape[0])
+        x = solver.solve(M, b)
+        assert solver._pardiso.mtype == mtype
+        assert np.linalg.norm(M @ x - b) <= 1e-10 * np.linalg.norm(b)
 
 
 def test_singular_matrix_raises_superlu():
