@@ -49,6 +49,44 @@ def _new_pardiso_solver(mtype: int):
         del os.environ["PYPARDISO_MKL_RT"]
 
 
+#: pardiso's iparm (1-based): fill-in reducing ordering (0 minimum degree, 2 or 3 nested
+#: dissection), factorization Mflop reported by the analysis
+ORDERING, FLOPS = 2, 19
+
+
+def _analysed_solver(K: sp.csr_matrix):
+    """A pardiso solver whose symbolic analysis of K's pattern (phase 11) is done, with
+    the fill-in reducing ordering that needs fewer factorization flops.
+
+    Nested dissection (METIS, pardiso's default) suits the sparse rows of finite
+    elements; minimum degree suits the dense rows of EFG (a cell's row spans ~50 nodes):
+    measured here, minimum degree needs 40-55 % more flops on FEM tangents (3.9k and
+    12.7k DOFs) and 22-39 % fewer on EFG tangents (1.7k-4k DOFs: the indentation
+    tangent's factorization 0.24 s -> 0.175 s). Both analyses are made, once per
+    pattern, and the worse is freed. The type follows the pattern: 1 (structurally
+    symmetric, every tangent here: node pairs both ways) skips the weighted matching of
+    the general type 11 (13-43 % faster); type 1 on a non-symmetric pattern is
+    undefined (pardiso crashed).
+    """
+    mtype = 1 if structurally_symmetric(K) else 11
+    b = np.zeros(K.shape[0])
+    best = None
+    for ordering in (None, 0):  # pardiso's default, then minimum degree
+        ps = _new_pardiso_solver(mtype)
+        if ordering is not None:
+            ps.iparm[:] = best.iparm  # the defaults the first analysis filled in
+            ps.set_iparm(ORDERING, ordering)
+            ps.set_iparm(FLOPS, -1)  # < 0: report (the copy holds the last report)
+        ps._check_A(K)
+        ps.set_phase(11)
+        ps._call_pardiso(K, ps._check_b(K, b))
+        if best is None or ps.get_iparm(FLOPS) < best.get_iparm(FLOPS):
+            best, ps = ps, best
+        if ps is not None:
+            ps.free_memory(everything=True)
+    return best
+
+
 class LinearSolver:
     """Solve K x = b with pypardiso when installed (``auto``), else SuperLU.
 
@@ -109,27 +147,17 @@ class LinearSolver:
         new_pattern = self._pattern is None or not (
             np.array_equal(self._pattern[0], K.indptr)
             and np.array_equal(self._pattern[1], K.indices))
-        if new_pattern:
-            # a structurally symmetric pattern (every tangent here: node pairs both ways)
-            # skips the weighted matching of the general type: measured 13 % faster on the
-            # EFG indentation tangent, 27-43 % on FEM at 26k DOFs, residuals ~1e-15 both;
-            # type 1 on a non-symmetric pattern is undefined (pardiso crashed)
-            mtype = 1 if structurally_symmetric(K) else 11
-            if self._pardiso is not None and self._pardiso.mtype != mtype:
-                self._pardiso.free_memory(everything=True)
-                self._pardiso = None
-            if self._pardiso is None:
-                self._pardiso = _new_pardiso_solver(mtype)
-        ps = self._pardiso
-        ps._check_A(K)
-        b = ps._check_b(K, b)
         try:
             if new_pattern:
-                ps.set_phase(11)
-                ps._call_pardiso(K, b)
+                if self._pardiso is not None:
+                    self._pardiso.free_memory(everything=True)
+                self._pardiso = None
+                self._pardiso = _analysed_solver(K)
                 self._pattern = (K.indptr.copy(), K.indices.copy())
+            ps = self._pardiso
+            ps._check_A(K)
             ps.set_phase(23)
-            return ps._call_pardiso(K, b)
+            return ps._call_pardiso(K, ps._check_b(K, b))
         except PyPardisoError as err:
             self._pattern = None
             raise np.linalg.LinAlgError(f"pardiso: {err}") from err

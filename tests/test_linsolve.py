@@ -63,6 +63,52 @@ def test_pardiso_type_follows_the_pattern():
         assert np.linalg.norm(M @ x - b) <= 1e-10 * np.linalg.norm(b)
 
 
+def _stencil_matrix(n: int, radius: float) -> sp.csr_matrix:
+    """Couplings of an n x n grid of nodes within ``radius``: sparse rows like FEM
+    (radius 1.5: 9 per row) or dense rows like EFG (radius 3.5: 34 per row)."""
+    from scipy.spatial import KDTree
+
+    x = np.stack(np.meshgrid(np.arange(n), np.arange(n)), -1).reshape(-1, 2).astype(float)
+    pairs = KDTree(x).query_pairs(radius, output_type="ndarray")
+    i, j = np.r_[pairs[:, 0], pairs[:, 1]], np.r_[pairs[:, 1], pairs[:, 0]]
+    A = sp.csr_matrix((np.random.default_rng(5).uniform(-1, 0, len(i)), (i, j)),
+                      shape=(len(x),) * 2)
+    return (A + sp.diags(np.abs(A).sum(axis=1).A1 + 1.0)).tocsr()
+
+
+def _factorization_mflop(K: sp.csr_matrix, ordering: int | None) -> int:
+    """Pardiso's reported factorization Mflop of K's pattern with one ordering
+    (None: its default), analysed independently of LinearSolver."""
+    import pypardiso
+
+    ps = pypardiso.PyPardisoSolver(mtype=1)
+    if ordering is not None:
+        for i, v in {1: 1, 2: ordering, 10: 13, 19: -1}.items():  # 1: user iparm
+            ps.set_iparm(i, v)
+    ps.set_phase(11)
+    ps._call_pardiso(K, np.zeros(K.shape[0]))
+    mflop = int(ps.get_iparm(19))
+    ps.free_memory(everything=True)
+    return mflop
+
+
+@pytest.mark.skipif(not pardiso_available(), reason="pypardiso not installed")
+def test_pardiso_keeps_the_ordering_with_fewer_flops():
+    """The analysis keeps whichever of nested dissection (pardiso's default) and
+    minimum degree needs fewer factorization flops; on these patterns each wins once."""
+    chosen = []
+    for K in (_stencil_matrix(40, 1.5), _stencil_matrix(40, 3.5)):
+        solver = LinearSolver("pardiso")
+        b = np.random.default_rng(6).standard_normal(K.shape[0])
+        x = solver.solve(K, b)
+        assert np.linalg.norm(K @ x - b) <= 1e-10 * np.linalg.norm(b)
+        options = {"default": _factorization_mflop(K, None),
+                   "minimum degree": _factorization_mflop(K, 0)}
+        assert solver._pardiso.get_iparm(19) == min(options.values()), options
+        chosen.append(solver._pardiso.get_iparm(2) == 0)
+    assert chosen == [False, True]
+
+
 def test_singular_matrix_raises_superlu():
     """(Pardiso perturbs tiny pivots and returns a finite vector here: not detected.)"""
     A = sp.csr_matrix(np.array([[1.0, 2.0, 0.0], [2.0, 4.0, 0.0], [0.0, 0.0, 1.0]]))
