@@ -59,11 +59,12 @@ def _analysed_solver(K: sp.csr_matrix):
     the fill-in reducing ordering that needs fewer factorization flops.
 
     Nested dissection (METIS, pardiso's default) suits the sparse rows of finite
-    elements; minimum degree suits the dense rows of EFG (a cell's row spans ~50 nodes):
-    measured here, minimum degree needs 40-55 % more flops on FEM tangents (3.9k and
-    12.7k DOFs) and 22-39 % fewer on EFG tangents (1.7k-4k DOFs: the indentation
-    tangent's factorization 0.24 s -> 0.175 s). Both analyses are made, once per
-    pattern, and the worse is freed. The type follows the pattern: 1 (structurally
+    elements; minimum degree suits the dense rows of EFG (a cell's row spans 50-90
+    nodes): measured here, minimum degree needs 40-55 % more flops on FEM tangents (3.9k
+    and 12.7k DOFs) and 22-39 % fewer on EFG tangents (1.7k-4k DOFs: the indentation
+    tangent's factorization and solve 0.264 s -> 0.170 s), but 21 % more on the EFG
+    tangent of 26k DOFs: the better ordering depends on the size, so both analyses are
+    made, once per pattern, and the worse is freed. The type follows the pattern: 1 (structurally
     symmetric, every tangent here: node pairs both ways) skips the weighted matching of
     the general type 11 (13-43 % faster); type 1 on a non-symmetric pattern is
     undefined (pardiso crashed).
@@ -79,7 +80,13 @@ def _analysed_solver(K: sp.csr_matrix):
             ps.set_iparm(FLOPS, -1)  # < 0: report (the copy holds the last report)
         ps._check_A(K)
         ps.set_phase(11)
-        ps._call_pardiso(K, ps._check_b(K, b))
+        try:
+            ps._call_pardiso(K, ps._check_b(K, b))
+        except Exception:
+            for solver in (ps, best):  # release pardiso's memory of both
+                if solver is not None:
+                    solver.free_memory(everything=True)
+            raise
         if best is None or ps.get_iparm(FLOPS) < best.get_iparm(FLOPS):
             best, ps = ps, best
         if ps is not None:
