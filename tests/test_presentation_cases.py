@@ -26,6 +26,7 @@ import pytest
 
 from compare.run import run_method
 from foamfe.case import build_mesh, load_case
+from foamfe.linsolve import pardiso_available
 
 CASES = Path(__file__).resolve().parents[1] / "cases"
 
@@ -106,6 +107,20 @@ def test_coarse_case_final_force_regression(coarse, method):
     name, curves = coarse
     expected = REGRESSION[name, method]
     assert curves[method]["force"][-1] == pytest.approx(expected, rel=REGRESSION_RTOL)
+
+
+@pytest.mark.skipif(not pardiso_available(), reason="pypardiso not installed")
+@pytest.mark.parametrize("method", ["fem", "efg"])
+def test_superlu_and_pardiso_give_the_same_run(method, tmp_path):
+    """The regression values hold for either linear solver: they differ by round-off
+    only (coarse uniaxial case: same steps and iterations, final force to 1e-9)."""
+    runs = {kind: run("uniaxial_compression", method, tmp_path / kind,
+                      COARSE["uniaxial_compression"] + [f"solver.linear_solver={kind}"])
+            for kind in ("superlu", "pardiso")}
+    (a, fa), (b, fb) = runs["superlu"], runs["pardiso"]
+    check_finished(a, fa)
+    assert (a["steps"], a["newton_iterations"]) == (b["steps"], b["newton_iterations"])
+    assert fb["force"][-1] == pytest.approx(fa["force"][-1], rel=1e-9)
 
 
 def test_uniaxial_default_mesh_runs_to_the_end(tmp_path):
