@@ -135,15 +135,25 @@ def spd_inverse(A: np.ndarray, rtol: float = 1e-15) -> tuple[np.ndarray, np.ndar
             s *= inv_d[j]
             L[i][j] = s
     # X = L^{-1} (lower triangular) by forward substitution
-    X = np.zeros(A.shape[2:] + (m, m))
+    X = [[None] * m for _ in range(m)]
     for i in range(m):
-        X[..., i, i] = inv_d[i]
+        X[i][i] = inv_d[i]
         for j in range(i):
-            s = L[i][j] * X[..., j, j]
+            s = L[i][j] * X[j][j]
             for k in range(j + 1, i):
-                s += L[i][k] * X[..., k, j]
-            X[..., i, j] = -s * inv_d[i]
-    return np.matmul(np.swapaxes(X, -1, -2), X), ok
+                s += L[i][k] * X[k][j]
+            s *= -inv_d[i]
+            X[i][j] = s
+    # A^{-1} = X^T X, each entry once (symmetric): (X^T X)_ij = sum_{k >= i} X_ki X_kj
+    Ainv = np.empty(A.shape[2:] + (m, m))
+    for i in range(m):
+        for j in range(i + 1):
+            s = X[i][i] * X[i][j]
+            for k in range(i + 1, m):
+                s += X[k][i] * X[k][j]
+            Ainv[..., i, j] = s
+            Ainv[..., j, i] = s
+    return Ainv, ok
 
 
 @dataclass
