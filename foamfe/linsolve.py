@@ -64,10 +64,10 @@ def _analysed_solver(K: sp.csr_matrix):
     and 12.7k DOFs) and 22-39 % fewer on EFG tangents (1.7k-4k DOFs: the indentation
     tangent's factorization and solve 0.264 s -> 0.170 s), but 21 % more on the EFG
     tangent of 26k DOFs: the better ordering depends on the size, so both analyses are
-    made, once per pattern, and the worse is freed. The type follows the pattern: 1 (structurally
-    symmetric, every tangent here: node pairs both ways) skips the weighted matching of
-    the general type 11 (13-43 % faster); type 1 on a non-symmetric pattern is
-    undefined (pardiso crashed).
+    made, once per pattern, and the worse is freed. The type follows the pattern: 1
+    (structurally symmetric, every tangent here: node pairs both ways) skips the
+    weighted matching of the general type 11 (13-43 % faster); type 1 on a
+    non-symmetric pattern is undefined (pardiso crashed).
     """
     mtype = 1 if structurally_symmetric(K) else 11
     b = np.zeros(K.shape[0])
@@ -158,7 +158,7 @@ class LinearSolver:
             if new_pattern:
                 if self._pardiso is not None:
                     self._pardiso.free_memory(everything=True)
-                self._pardiso = None
+                self._pardiso = None  # (stays None if the analysis fails)
                 self._pardiso = _analysed_solver(K)
                 self._pattern = (K.indptr.copy(), K.indices.copy())
             ps = self._pardiso
