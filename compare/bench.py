@@ -27,14 +27,16 @@ log = logging.getLogger(__name__)
 
 KT = ["material.k_t=0.5"]
 SHORT_STROKE = ["obstacle.0.displacement=[0.0, -0.75]"]   # the quick plan's indentation
+#: the quick plan's EFG/FEM case: the default mesh (4018 DOFs, as efg_to_fem_time is
+#: defined) over the first fifth of the stroke (the full stroke: 90-130 s of EFG here)
+QUICK_CASE_STROKE = ["obstacle.0.displacement=[0.0, -3.0]"]
 
 #: what each mode runs (quick: within 10 minutes on a loaded 2-core machine)
 PLANS = {
     "quick": dict(
         material_points=100_000, efg_shape_mesh=(20, 40),
         scaling={"fem": [3000, 8000, 25000], "efg": [2000, 6000, 25000]},
-        cases={"uniaxial_compression": [],
-               "indentation": ["mesh.size=10", *SHORT_STROKE]},
+        cases={"uniaxial_compression": [], "indentation": [*KT, *QUICK_CASE_STROKE]},
         precision={
             "lame": dict(meshes=[["mesh.divisions=[4, 1]"], ["mesh.divisions=[8, 2]"],
                                  ["mesh.divisions=[16, 4]"]], variants=None),
