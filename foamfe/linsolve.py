@@ -70,28 +70,30 @@ def _analysed_solver(K: sp.csr_matrix):
     non-symmetric pattern is undefined (pardiso crashed).
     """
     mtype = 1 if structurally_symmetric(K) else 11
-    b = np.zeros(K.shape[0])
-    best = None
-    for ordering in (None, 0):  # pardiso's default, then minimum degree
-        ps = _new_pardiso_solver(mtype)
-        if ordering is not None:
-            ps.iparm[:] = best.iparm  # the defaults the first analysis filled in
-            ps.set_iparm(ORDERING, ordering)
-            ps.set_iparm(FLOPS, -1)  # < 0: report (the copy holds the last report)
-        ps._check_A(K)
-        ps.set_phase(11)
-        try:
-            ps._call_pardiso(K, ps._check_b(K, b))
-        except Exception:
-            for solver in (ps, best):  # release pardiso's memory of both
-                if solver is not None:
-                    solver.free_memory(everything=True)
-            raise
-        if best is None or ps.get_iparm(FLOPS) < best.get_iparm(FLOPS):
-            best, ps = ps, best
-        if ps is not None:
-            ps.free_memory(everything=True)
-    return best
+    nested = _analyse(_new_pardiso_solver(mtype), K)
+    minimum = _new_pardiso_solver(mtype)
+    minimum.iparm[:] = nested.iparm  # the defaults the first analysis filled in
+    minimum.set_iparm(ORDERING, 0)
+    minimum.set_iparm(FLOPS, -1)  # < 0: report (the copy holds the first report)
+    _analyse(minimum, K, nested)
+    keep, drop = ((minimum, nested) if minimum.get_iparm(FLOPS) < nested.get_iparm(FLOPS)
+                  else (nested, minimum))
+    drop.free_memory(everything=True)
+    return keep
+
+
+def _analyse(ps, K: sp.csr_matrix, *others):
+    """Pardiso's symbolic analysis (phase 11) of K by ``ps``; on failure the memory of
+    ``ps`` and of the ``others`` is released before the error propagates."""
+    ps._check_A(K)
+    ps.set_phase(11)
+    try:
+        ps._call_pardiso(K, ps._check_b(K, np.zeros(K.shape[0])))
+    except Exception:
+        for solver in (ps, *others):
+            solver.free_memory(everything=True)
+        raise
+    return ps
 
 
 class LinearSolver:
