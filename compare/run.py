@@ -44,7 +44,9 @@ def build_discretization(case, mesh, method: str):
                                   support_factor=case.efg.support_factor,
                                   integration=case.efg.integration,
                                   vci_order=None if case.efg.vci_order == "auto"
-                                  else case.efg.vci_order)
+                                  else case.efg.vci_order,
+                                  cell_points=case.efg.quadrature,
+                                  edge_points=case.efg.edge_quadrature)
     except EFGStabilityError as err:  # invalid input: exit 2 with the diagnosis
         raise CaseError(case.source, "efg.support_factor", str(err),
                         "a support that covers every integration point") from None

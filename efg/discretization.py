@@ -2,7 +2,10 @@
 
 Nodes: exactly the mesh nodes (vertices and mid-edge nodes), two DOFs each, as in FEM.
 Integration: the FEM's 7-point rule on the same triangles and the 3-point Gauss rule on
-the named boundary edges. Shape functions are computed once (Total Lagrangian).
+the named boundary edges by default; both can be refined (``cell_points`` = 7 s^2: the
+7-point rule on s^2 sub-triangles of each cell; ``edge_points``: Gauss points per edge),
+which the MLS functions, not polynomials on the cells, need for optimal convergence
+(tests/test_verify_efg.py). Shape functions are computed once (Total Lagrangian).
 """
 
 from __future__ import annotations
@@ -16,7 +19,8 @@ import scipy.sparse as sp
 from foamfe.discretization import Discretization
 from foamfe.geometry import Mesh6
 from foamfe.points import PointSet
-from foamfe.quadrature import edge_points, volume_points
+from foamfe.quadrature import edge_points as edge_rule
+from foamfe.quadrature import volume_points
 
 from .mls import BASES, exponents, mls_shape
 from .support import NodeSearch, group_rows, support_radii
@@ -36,6 +40,15 @@ CHUNK_ENTRIES = 60_000
 #: the coarse Hertz contact case stalls in Newton (linear order 1 at t = 0.016, quadratic
 #: order 2 likewise; tests/test_verify_efg.py), so the defaults stay robust
 VCI_ORDER = {"linear": 0, "quadratic": 1}
+
+
+def cell_subdivisions(cell_points: int) -> int:
+    """s for ``cell_points`` = 7 s^2 (the 7-point rule on s^2 sub-triangles per cell)."""
+    s = int(round(np.sqrt(cell_points / 7)))
+    if s < 1 or 7 * s * s != cell_points:
+        raise ValueError(f"EFG points per cell must be 7 s^2 (7, 28, 63, 112, ...), got "
+                         f"{cell_points!r}")
+    return s
 
 
 class EFGStabilityError(ValueError):
@@ -215,8 +228,8 @@ def _check(label: str, points: np.ndarray, count: np.ndarray, cond: np.ndarray,
 def efg_discretization(mesh: Mesh6, basis: str = "quadratic", support_factor: float = 1.5,
                        weight: str = "quartic", max_condition: float = 1e12,
                        return_info: bool = False, integration: str = "gauss",
-                       vci_order: int | None = None
-                       ) -> Discretization | tuple[Discretization, EFGInfo]:
+                       vci_order: int | None = None, cell_points: int = 7,
+                       edge_points: int = 3) -> Discretization | tuple[Discretization, EFGInfo]:
     """Element-Free Galerkin discretization on the nodes and cells of a TRI6 mesh.
 
     Parameters
@@ -231,6 +244,10 @@ def efg_discretization(mesh: Mesh6, basis: str = "quadratic", support_factor: fl
         variationally consistent test gradients, :mod:`efg.vci`: passes the patch test).
     vci_order : degree of the VCI correction monomials; default :data:`VCI_ORDER` of
         the basis.
+    cell_points : volume points per background cell, 7 s^2: the 7-point rule on each of
+        s^2 sub-triangles (the rows stay one per cell).
+    edge_points : Gauss points per boundary edge (loads, constraints, contact and the
+        VCI boundary terms).
 
     Returns
     -------
@@ -260,32 +277,33 @@ def efg_discretization(mesh: Mesh6, basis: str = "quadratic", support_factor: fl
         _check(label, points, out["count"], out["cond"], nodes, radii, support_factor,
                basis, wfun, max_condition)
 
-    X, wq, cell, _ = volume_points(nodes, mesh.cells)
-    out = _shape_rows(X, 7, nodes, radii, degree, wfun, search)
+    X, wq, cell, _ = volume_points(nodes, mesh.cells, cell_subdivisions(cell_points))
+    out = _shape_rows(X, cell_points, nodes, radii, degree, wfun, search)
     check("volume", X, out)
     volume = PointSet(X[:, 0].copy(), X[:, 1].copy(), wq, out["rows"], out["N"],
-                      out["dN_dR"], out["dN_dZ"], cell, group=7)
+                      out["dN_dR"], out["dN_dZ"], cell, group=cell_points)
     vinfo = PointInfo(out["count"], out["cond"], out["rows"].shape[1])
 
     # all boundary edges in one batch, then split: each edge keeps its own row width
     names = list(mesh.edges)
-    sets = [edge_points(nodes, mesh.edges[name]) for name in names]
+    ne = int(edge_points)
+    sets = [edge_rule(nodes, mesh.edges[name], ne) for name in names]
     boundary, binfo = {}, {}
     if names:
-        out = _shape_rows(np.vstack([e[0] for e in sets]), 3, nodes, radii, degree, wfun,
+        out = _shape_rows(np.vstack([e[0] for e in sets]), ne, nodes, radii, degree, wfun,
                           search)
         start = 0
         for name, (Xe, we, edge, _, normal) in zip(names, sets):
             sl = slice(start, start + len(Xe))
             start += len(Xe)
-            k = int(out["valid"][sl.start // 3: sl.stop // 3].sum(axis=1).max())
+            k = int(out["valid"][sl.start // ne: sl.stop // ne].sum(axis=1).max())
             part = {key: out[key][sl] for key in ("count", "cond")}
             part.update({key: np.ascontiguousarray(out[key][sl, :k])
                          for key in ("rows", "N", "dN_dR", "dN_dZ")})
             check(f"boundary '{name}'", Xe, part)
             boundary[name] = PointSet(Xe[:, 0].copy(), Xe[:, 1].copy(), we, part["rows"],
                                       part["N"], part["dN_dR"], part["dN_dZ"], edge,
-                                      group=3, normal=normal)
+                                      group=ne, normal=normal)
             binfo[name] = PointInfo(part["count"], part["cond"], k)
 
     node_values, count, cond, width = _node_values(nodes, radii, degree, wfun, search)

@@ -64,14 +64,15 @@ def build_problem(case, disc: Discretization, material) -> Problem:
                 term = ConstraintTerm(f"bc{i}_{bc.where}", pts,
                                       np.broadcast_to(mask, (pts.size, 2)),
                                       np.broadcast_to(values, (pts.size, 2)), eps,
-                                      edge_lengths(mesh, bc.where), h,
+                                      edge_lengths(mesh, bc.where, pts.group), h,
                                       case.efg.tol_constraint * body_size(disc))
                 terms.append(term)
                 if monitor is None and np.any(values != 0):
                     monitor = _term_monitor(term, values)
         if bc.pressure is not None:
-            term = PressureTerm(f"p{i}_{bc.where}", disc.boundary[bc.where], bc.pressure,
-                                edge_lengths(mesh, bc.where))
+            pts = disc.boundary[bc.where]
+            term = PressureTerm(f"p{i}_{bc.where}", pts, bc.pressure,
+                                edge_lengths(mesh, bc.where, pts.group))
             terms.append(term)
             if monitor is None:
                 monitor = _term_monitor(term, None)

@@ -24,14 +24,39 @@ def triangle_rule() -> tuple[np.ndarray, np.ndarray]:
     return xi, w
 
 
+def composite_triangle_rule(subdivisions: int = 1) -> tuple[np.ndarray, np.ndarray]:
+    """The 7-point rule on each of the s^2 congruent sub-triangles of the reference
+    triangle (s = ``subdivisions``): 7 s^2 points, sub-triangle by sub-triangle.
+
+    Exact for the same polynomials as the 7-point rule (degree 5); for integrands that
+    are only piecewise smooth inside a cell (MLS shape functions, whose supports end
+    inside cells) its error falls with s. s = 1 is :func:`triangle_rule` itself.
+    """
+    xq, wq = triangle_rule()
+    s = int(subdivisions)
+    if s < 1:
+        raise ValueError(f"subdivisions must be >= 1, got {subdivisions!r}")
+    corners = []  # (v0, v1, v2) of each sub-triangle in units of 1/s
+    for i in range(s):
+        for j in range(s - i):
+            corners.append(((i, j), (i + 1, j), (i, j + 1)))
+            if i + j < s - 1:
+                corners.append(((i + 1, j + 1), (i, j + 1), (i + 1, j)))
+    v = np.array(corners, dtype=float) / s          # (s^2, 3, 2)
+    e1, e2 = v[:, 1] - v[:, 0], v[:, 2] - v[:, 0]
+    X = v[:, None, 0] + xq[None, :, :1] * e1[:, None] + xq[None, :, 1:] * e2[:, None]
+    return X.reshape(-1, 2), np.tile(wq / s**2, s * s)
+
+
 def line_rule(n: int = 3) -> tuple[np.ndarray, np.ndarray]:
     """Gauss-Legendre rule with ``n`` points on [0, 1] (exact to degree 2n - 1)."""
     x, w = np.polynomial.legendre.leggauss(n)
     return (x + 1) / 2, w / 2
 
 
-def volume_points(nodes: np.ndarray, cells: np.ndarray):
-    """Points and weights of the 7-point rule on every straight-sided triangle.
+def volume_points(nodes: np.ndarray, cells: np.ndarray, subdivisions: int = 1):
+    """Points and weights of the 7-point rule on every straight-sided triangle (on each
+    of its ``subdivisions``^2 sub-triangles: :func:`composite_triangle_rule`).
 
     .. math:: w_p = 2\\pi R_p \\, |\\det J| \\, w_q
 
@@ -42,12 +67,12 @@ def volume_points(nodes: np.ndarray, cells: np.ndarray):
 
     Returns
     -------
-    X : (nc*7, 2) point coordinates, cell by cell.
-    weight : (nc*7,) weights including 2*pi*R.
-    cell : (nc*7,) the cell of each point.
-    xi : (nc*7, 2) reference coordinates of each point in its cell.
+    X : (nc*nq, 2) point coordinates, cell by cell (nq = 7 subdivisions^2).
+    weight : (nc*nq,) weights including 2*pi*R.
+    cell : (nc*nq,) the cell of each point.
+    xi : (nc*nq, 2) reference coordinates of each point in its cell.
     """
-    xq, wq = triangle_rule()
+    xq, wq = composite_triangle_rule(subdivisions)
     v = nodes[cells[:, :3]]  # (nc, 3, 2)
     e1, e2 = v[:, 1] - v[:, 0], v[:, 2] - v[:, 0]
     det = e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0]

@@ -227,6 +227,10 @@ def test_auto_or_number():
     assert error_of(MINIMAL + '[contact]\npenalty_normal = "big"\n').field == "contact.penalty_normal"
     assert error_of(MINIMAL + "[contact]\npenalty_normal = 0\n").field == "contact.penalty_normal"
     assert error_of(MINIMAL + "[efg]\nquadrature = 3\n").field == "efg.quadrature"
+    assert error_of(MINIMAL + "[efg]\nquadrature = 30\n").field == "efg.quadrature"
+    assert error_of(MINIMAL + "[efg]\nedge_quadrature = 0\n").field == "efg.edge_quadrature"
+    c = parse_case(MINIMAL + "[efg]\nquadrature = 63\nedge_quadrature = 12\n")
+    assert (c.efg.quadrature, c.efg.edge_quadrature) == (63, 12)
 
 
 def test_syntax_error_names_line_and_column():
@@ -387,3 +391,19 @@ def test_efg_vci_order_reaches_the_discretization():
         grads[order] = disc.volume.dN_dR_test
     np.testing.assert_array_equal(grads["auto"], grads["1"])
     assert np.abs(grads["2"] - grads["1"]).max() > 1e-6
+
+
+def test_efg_quadrature_keys_reach_the_discretization():
+    """efg.quadrature = 28 and efg.edge_quadrature = 5 give 28 volume points per cell
+    and 5 boundary points per edge (the defaults 7 and 3 are the FEM's points)."""
+    from compare.run import build_discretization
+
+    base = ROOT / "cases" / "verify" / "efg_lame_tube.toml"
+    for overrides, (nv, nb) in (([], (7, 3)),
+                                (["efg.quadrature=28", "efg.edge_quadrature=5"], (28, 5))):
+        case = load_case(base, overrides=overrides)
+        mesh = build_mesh(case)
+        disc = build_discretization(case, mesh, "efg")
+        assert disc.volume.group == nv and disc.volume.size == nv * len(mesh.cells)
+        assert all(b.group == nb and b.size == nb * len(mesh.edges[name])
+                   for name, b in disc.boundary.items())

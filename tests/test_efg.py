@@ -353,3 +353,30 @@ def test_node_values_do_not_depend_on_the_evaluation_grouping():
     assert abs(one[0] - four[0]).max() <= 1e-13
     assert one[0].nnz == four[0].nnz
     np.testing.assert_array_equal(one[1], four[1])
+
+
+def test_refined_integration_points():
+    """cell_points = 7 s^2 puts the 7-point rule on s^2 sub-triangles of each cell, one
+    row per cell; edge_points sets the Gauss points per edge. The rules integrate the
+    body's volume and its boundary's areas as the default ones do, and the shape
+    functions still reproduce the basis there."""
+    mesh = MESHES["cylinder"]()
+    base = efg_discretization(mesh)
+    disc = efg_discretization(mesh, cell_points=28, edge_points=5)
+    v = disc.volume
+    assert v.group == 28 and v.size == 28 * len(mesh.cells)
+    np.testing.assert_array_equal(v.cell, np.repeat(np.arange(len(mesh.cells)), 28))
+    assert v.weight.sum() == pytest.approx(base.volume.weight.sum(), rel=1e-13)
+    rows = v.nodes.reshape(-1, 28, v.nodes.shape[1])
+    assert (rows == rows[:, :1]).all()
+    for fine, coarse in zip(v.nodes[::28], base.volume.nodes[::7]):   # more points see more
+        assert set(coarse) <= set(fine)
+    for name, b in disc.boundary.items():
+        assert b.group == 5 and b.size == 5 * len(mesh.edges[name])
+        assert b.weight.sum() == pytest.approx(base.boundary[name].weight.sum(), rel=1e-13)
+    for ps in (v, *disc.boundary.values()):
+        X = mesh.nodes[ps.nodes]
+        assert np.abs((ps.N * X[..., 0]).sum(1) - ps.R).max() <= 1e-10
+        assert np.abs((ps.dN_dR * X[..., 0] * X[..., 1]).sum(1) - ps.Z).max() <= 1e-10
+    with pytest.raises(ValueError, match="7 s"):
+        efg_discretization(mesh, cell_points=30)

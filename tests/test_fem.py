@@ -192,3 +192,36 @@ def test_tangent_matches_skfem_bilinear_form(kind):
     K = K.toarray()[np.ix_(ours, ours)]
     err = np.abs(K - K_ref).max() / np.abs(K_ref).max()
     assert err < 1e-13, err
+
+
+@pytest.mark.parametrize("s", [1, 2, 3, 4])
+def test_composite_triangle_rule_is_exact_to_degree_five(s):
+    """int x^a y^b over the reference triangle = a! b! / (a + b + 2)! for a + b <= 5,
+    with 7 s^2 points, all inside; s = 1 is the 7-point rule itself."""
+    from math import factorial
+
+    from foamfe.quadrature import composite_triangle_rule, triangle_rule
+
+    xi, w = composite_triangle_rule(s)
+    assert xi.shape == (7 * s * s, 2) and (xi > 0).all() and (xi.sum(1) < 1).all()
+    for a in range(6):
+        for b in range(6 - a):
+            exact = factorial(a) * factorial(b) / factorial(a + b + 2)
+            assert (w * xi[:, 0]**a * xi[:, 1]**b).sum() == pytest.approx(exact, rel=1e-13)
+    if s == 1:
+        np.testing.assert_array_equal(xi, triangle_rule()[0])
+
+
+def test_composite_triangle_rule_converges_on_a_kink():
+    """A function with a kink inside the cell (as MLS functions have where a support
+    ends): the error of the 7-point rule does not depend on h, but falls with the
+    number of sub-triangles (measured 5.8e-3, 5.8e-4, 3.0e-4, 1.4e-4 relative)."""
+    from foamfe.quadrature import composite_triangle_rule
+
+    def f(x):
+        return np.maximum(0.0, x[:, 0] + 2 * x[:, 1] - 0.7) ** 2
+
+    xf, wf = composite_triangle_rule(64)   # reference: 28672 points
+    exact = (wf * f(xf)).sum()
+    err = [abs((w * f(x)).sum() / exact - 1) for x, w in map(composite_triangle_rule, (1, 2, 3, 4))]
+    assert err[3] < 0.05 * err[0], err

@@ -6,9 +6,10 @@ Lamé cylinder and Hertz contact. Measured errors are logged (``pytest -o log_cl
 --log-cli-level=INFO``). Where EFG with the shared 7-point background rule misses the
 target, the test keeps the target and is marked ``xfail(strict=True)`` with the
 measured number, so it turns into a failure the day the target is met; the companion
-tests that pass show *why* it is missed (the background integration error: the
-divergence identity behind the patch test holds only to a few per cent on the TRI6
-cells and is restored by finer integration).
+tests that pass show *why* it is missed (the integration error of the MLS functions on
+the background cells and edges: the divergence identity behind the patch test holds
+only to a few per cent on the TRI6 cells) and that finer integration
+(``efg.quadrature``, ``efg.edge_quadrature``) meets it.
 """
 
 from __future__ import annotations
@@ -20,6 +21,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import scipy.sparse as sp
+import scipy.sparse.linalg as spla
 
 from efg import NodeSearch, efg_discretization, group_rows, mls_shape
 from efg.weights import weight_function
@@ -208,7 +211,8 @@ def test_compression_force_at_every_step(compression):
 
 # ------------------------------------------------------------------- 3. Lamé tube
 
-def _lame_solution(case, method: str = "efg", disc: Discretization | None = None):
+def _lame_solution(case, method: str = "efg", disc: Discretization | None = None,
+                   overrides: tuple[str, ...] = ()):
     """The odd part in the load of the Lamé response, (u(p) - u(-p)) / 2.
 
     The reference u_r = a R + b / R is the small-strain solution; the finite-strain
@@ -222,24 +226,25 @@ def _lame_solution(case, method: str = "efg", disc: Discretization | None = None
     p = case.boundary[2].pressure
     flipped = load_case(VERIFY / "efg_lame_tube.toml",
                         [f"mesh.divisions={list(case.mesh.divisions)}",
-                         f"efg.basis={case.efg.basis}", f"boundary.2.pressure={-p}"])
+                         f"efg.basis={case.efg.basis}", f"boundary.2.pressure={-p}",
+                         *overrides])
     _, minus = _solve(flipped, method, disc)
     E = float(plus.problem.material.youngs_modulus(np.array([case.material.rho_rel]))[0])
     return disc, 0.5 * (plus.u - minus.u), E
 
 
 def _lame(nr: int, nz: int, basis: str = "quadratic", method: str = "efg",
-          vci_order: int | None = None):
+          vci_order: int | None = None, overrides: tuple[str, ...] = ()):
     """Relative wall errors of u_h(x_I) and the relative L2 error of u_h on the
     volume points, ||u_h - u||_L2 / ||u||_L2 with dV = 2 pi R dA, of the odd part
     of the response (:func:`_lame_solution`)."""
     case = load_case(VERIFY / "efg_lame_tube.toml",
-                     [f"mesh.divisions=[{nr},{nz}]", f"efg.basis={basis}"])
+                     [f"mesh.divisions=[{nr},{nz}]", f"efg.basis={basis}", *overrides])
     disc = None
     if vci_order is not None:
         disc = efg_discretization(build_mesh(case), basis, case.efg.support_factor,
                                   integration="vci", vci_order=vci_order)
-    disc, u, E = _lame_solution(case, method, disc)
+    disc, u, E = _lame_solution(case, method, disc, overrides)
     nu, g = case.material.nu, case.geometry
     ri, ro, p = g.inner_radius, g.outer_radius, case.boundary[2].pressure
     k = p * ri**2 / (E * (ro**2 - ri**2))
@@ -256,8 +261,8 @@ def _lame(nr: int, nz: int, basis: str = "quadratic", method: str = "efg",
     v = disc.volume
     e = v.interpolate(u) - np.column_stack([ur(v.R), 0 * v.R])
     L2 = np.sqrt((v.weight * (e**2).sum(1)).sum() / (v.weight * ur(v.R) ** 2).sum())
-    log.info("Lame %s %s %dx%d (VCI order %s): inner %.2e outer %.2e L2 %.3e", method,
-             basis, nr, nz, vci_order, walls["inner"], walls["outer"], L2)
+    log.info("Lame %s %s %dx%d (VCI order %s, %s): inner %.2e outer %.2e L2 %.3e", method,
+             basis, nr, nz, vci_order, overrides, walls["inner"], walls["outer"], L2)
     return walls, L2
 
 
@@ -288,24 +293,20 @@ def lame_rates():
 
 
 @pytest.mark.xfail(strict=True, raises=AssertionError, reason=(
-    "EFG (quadratic) does not reach the optimal L2 rate on the Lame tube, by the "
-    "quadrature error of the 7-point rule on MLS shape functions (the relative error "
-    "of a cell's integral of a shape function does not shrink with h). Odd part of "
-    "the response (no geometric-nonlinearity floor), 4x1, 8x2, 16x4, 32x8: default "
-    "VCI (order 1) L2 = 2.83e-4, 3.34e-4, 2.72e-4, 1.06e-4 (rates -0.24, 0.29, 1.37); "
-    "VCI order 2: 1.78e-4, 4.99e-5, 2.47e-5, 1.18e-5 (rates 1.84, 1.01, 1.07); "
-    "plain rule: 1.20e-3, 8.91e-4, 7.20e-4, 7.81e-4 (no convergence); 16 times the "
-    "volume points and 5-point rules on quarter edges: 1.13e-4, 2.02e-5, 5.5e-6, "
-    "2.1e-6 (rates 2.5, 1.9, 1.4). FEM: rate 2.9. Not the essential conditions: the "
-    "constraint error is < 6e-10 mm after 1-2 Uzawa updates, penalty x100 changes L2 "
-    "by < 1 %, eliminating all u_z DOFs instead by < 1.5 % from 8x2 on. The error of "
-    "VCI order 2 is a smooth bias (+7e-6 at the inner wall to +1.5e-5 at the outer on "
-    "32x8) that halves with h; prescribing u_r at the inner wall instead of the "
-    "pressure gives 1.69e-4, 4.00e-5, 1.38e-5, 2.84e-6 (rates 2.08, 1.54, 2.28), while "
-    "a 6-point edge rule for the pressure and the VCI boundary terms does not help "
-    "(1.98e-4, 1.41e-4, 6.14e-5, 1.80e-5). The "
-    "linear basis with VCI order 1 (opt-in) reaches its optimal rate 2 (test above), "
-    "and is more accurate than this quadratic basis from 8x2 on"))
+    "EFG (quadratic) with the default integration (the FEM's 7 points per cell, 3 Gauss "
+    "points per edge) does not reach the optimal L2 rate on the Lame tube: the "
+    "quadrature error of MLS shape functions, whose supports end inside cells and "
+    "edges, does not shrink with h. Odd part of the response, 4x1, 8x2, 16x4, 32x8: "
+    "default VCI (order 1) L2 = 2.83e-4, 3.34e-4, 2.72e-4, 1.06e-4 (rates -0.24, 0.29, "
+    "1.37); VCI order 2: 1.78e-4, 4.99e-5, 2.47e-5, 1.18e-5; plain rule: no "
+    "convergence. Both rules matter, the edge rule of the pressure load most: in the "
+    "discretization alone (u_z dropped, linear elasticity), 64 times the volume points "
+    "with 3 per edge do not converge (4.3e-4 on 16x4), 7 per cell with 12 per edge "
+    "reach 2.0e-5 on 32x8, 63 per cell with 12 per edge the optimal rate (tests "
+    "below: the full solver 2.49, 2.36, 2.96, within 1.13 times FEM's error). "
+    "Prescribing u_r at the inner wall instead of the pressure, which removes the "
+    "edge integral, gave rates 2.08, 1.54, 2.28 with VCI order 2. The default keeps "
+    "the FEM's points: the comparison on identical points, at a ninth of the cost"))
 def test_lame_quadratic_l2_rate(lame_rates):
     _, rates = lame_rates
     assert rates[-1] >= 2.5, rates
@@ -335,6 +336,88 @@ def test_lame_quadratic_vci_correction(lame_rates):
     L2, _ = lame_rates
     _, L2_quadratic = _lame(16, 4, vci_order=2)
     assert L2_quadratic <= 0.2 * L2[-1], (L2_quadratic, L2[-1])
+
+
+#: refined integration for smooth problems: the 7-point rule on 9 sub-triangles per cell
+#: and 12 Gauss points per boundary edge (case keys efg.quadrature, efg.edge_quadrature),
+#: and a constraint tolerance of 2e-11 mm (1e-7 of u_r; the case's 2e-9 mm would floor
+#: the error at 1.4e-6 on 32x8; the default rule's Uzawa loop does not get that far)
+REFINED = ("efg.quadrature=63", "efg.edge_quadrature=12", "efg.tol_constraint=1e-12")
+
+
+def _small_strain_lame(nr: int, nz: int, cell_points: int, edge_points: int) -> float:
+    r"""Relative L2 error of u_r of the EFG *discretization* alone on the Lamé tube.
+
+    Plane strain with u_z = 0 everywhere is exactly representable (partition of unity),
+    so the u_z parameters are dropped and no essential condition is needed: linear
+    elasticity with the R equations only,
+    :math:`\sum_v w\,[\tilde\Phi_{I,R}\sigma_{RR} + \Phi_I\sigma_{\theta\theta}/R
+    + \tilde\Phi_{I,Z}\sigma_{RZ}] = \sum_b w\,\Phi_I\,p` on the inner wall.
+    This separates the integration of the shape functions from the solver and the
+    augmented Lagrangian (the full solver is tested below).
+    """
+    case = load_case(VERIFY / "efg_lame_tube.toml", [f"mesh.divisions=[{nr},{nz}]"])
+    mesh = build_mesh(case)
+    disc = efg_discretization(mesh, "quadratic", 1.5, integration="vci",
+                              cell_points=cell_points, edge_points=edge_points)
+    E = float(build_material(case).youngs_modulus(np.array([case.material.rho_rel]))[0])
+    nu, g, p = case.material.nu, case.geometry, case.boundary[2].pressure
+    lam, mu = E * nu / ((1 + nu) * (1 - 2 * nu)), E / (2 * (1 + nu))
+    v = disc.volume
+    NR = v.N / v.R[:, None]
+    dR, dZ = v.dN_dR, v.dN_dZ
+    Kp = v.weight[:, None, None] * (
+        v.dN_dR_test[:, :, None] * ((lam + 2 * mu) * dR + lam * NR)[:, None, :]
+        + NR[:, :, None] * (lam * dR + (lam + 2 * mu) * NR)[:, None, :]
+        + mu * v.dN_dZ_test[:, :, None] * dZ[:, None, :])
+    k = v.nodes.shape[1]
+    K = sp.csr_matrix((Kp.ravel(), (np.repeat(v.nodes, k, axis=1).ravel(),
+                                    np.tile(v.nodes, (1, k)).ravel())),
+                      shape=(disc.nnodes, disc.nnodes))
+    inner = disc.boundary["inner"]
+    f = np.zeros(disc.nnodes)
+    np.add.at(f, inner.nodes, (inner.weight * p)[:, None] * inner.N)
+    u = spla.spsolve(K.tocsc(), f)
+    ri, ro = g.inner_radius, g.outer_radius
+    kk = p * ri**2 / (E * (ro**2 - ri**2))
+    exact = (1 + nu) * (1 - 2 * nu) * kk * v.R + (1 + nu) * kk * ro**2 / v.R
+    err = (v.N * u[v.nodes]).sum(1) - exact
+    L2 = np.sqrt((v.weight * err**2).sum() / (v.weight * exact**2).sum())
+    log.info("Lame discretization %dx%d (%d points per cell, %d per edge): L2 %.3e",
+             nr, nz, cell_points, edge_points, L2)
+    return L2
+
+
+def test_lame_discretization_reaches_the_optimal_l2_rate_with_refined_integration():
+    """The quadratic MLS space itself converges at the optimal L2 rate 3 once the
+    shape functions are integrated accurately enough: 63 points per cell and 12 per
+    boundary edge give L2 = 1.06e-4, 1.85e-5, 3.26e-6, 4.26e-7 on 4x1 ... 32x8 (rates
+    2.52, 2.50, 2.94; FEM on the same meshes 4.0e-7 on 32x8, the L2-best approximation
+    from the MLS space 2.9e-7). The default 7 / 3 points give 2.8e-4, 3.3e-4, 2.7e-4,
+    1.1e-4: both rules matter, the edge rule of the pressure load most (64 times the
+    volume points with 3 per edge: no convergence, 4.3e-4 on 16x4)."""
+    L2 = np.array([_small_strain_lame(4 * 2**i, 2**i, 63, 12) for i in range(4)])
+    rates = np.log2(L2[:-1] / L2[1:])
+    log.info("Lame discretization, refined integration: L2 %s, rates %s", L2, rates)
+    assert rates[-1] >= 2.5 and np.all(rates >= 2.3), (L2, rates)
+    default = _small_strain_lame(32, 8, 7, 3)
+    assert default >= 50 * L2[-1], (default, L2[-1])
+
+
+def test_lame_full_solver_with_refined_integration_reaches_the_optimal_rate():
+    """The whole EFG solver (finite strain, odd part in the load, u_z = 0 on top and
+    bottom by the augmented Lagrangian) with the refined integration: L2 = 1.06e-4,
+    1.88e-5, 3.67e-6, 4.71e-7 on 4x1 ... 32x8 (rates 2.49, 2.36, 2.96; 5.89e-8 on
+    64x16: rate 3.00), as accurate as FEM on the same nodes (3.25e-6 on 16x4, 4.16e-7
+    on 32x8: EFG/FEM 1.13 on both; the default integration: 84 on 16x4). Asserted:
+    the last rate >= 2.5 (issue #4's target) and EFG within 1.3 times FEM's error."""
+    L2 = np.array([_lame(4 * 2**i, 2**i, overrides=REFINED)[1] for i in range(4)])
+    rates = np.log2(L2[:-1] / L2[1:])
+    log.info("Lame quadratic, refined integration: L2 %s, rates %s", L2, rates)
+    assert rates[-1] >= 2.5, (L2, rates)
+    for i in (2, 3):
+        fem = _lame(4 * 2**i, 2**i, method="fem")[1]
+        assert L2[i] <= 1.3 * fem, (i, L2[i], fem)
 
 
 # ------------------------------------------------------------------------- 4. Hertz

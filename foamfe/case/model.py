@@ -10,8 +10,9 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import Any
 
-from .checks import (REQUIRED, AutoOr, Boolean, Choice, Integer, Key, Number, Pair,
+from .checks import (REQUIRED, AutoOr, Boolean, Choice, Integer, Invalid, Key, Number, Pair,
                      PairList, StringPair, Text)
 
 POS = Number(gt=0.0)
@@ -355,19 +356,28 @@ class Contact:
     max_augmentations: int = 20
 
 
-class _Seven(Integer):
-    """Only the 7-point rule is supported."""
+class _CellRule(Integer):
+    """7 s^2 points per cell: the 7-point rule on s^2 sub-triangles, s = 1..4."""
 
     def __init__(self) -> None:
-        super().__init__(ge=7, le=7)
-        self.allowed = "7"
+        super().__init__(ge=7, le=112)
+        self.allowed = "7, 28, 63 or 112 (the 7-point rule on 1, 4, 9 or 16 sub-triangles)"
+
+    def __call__(self, value: Any) -> int:
+        value = super().__call__(value)
+        if value not in (7, 28, 63, 112):
+            raise Invalid(f"{value} is not 7 s^2 for s = 1..4", self.allowed)
+        return value
 
 
 EFG_KEYS = {
     "basis": Key(Choice("linear", "quadratic"), "quadratic", "MLS basis (m = 3 or 6)"),
     "weight": Key(Choice("quartic"), "quartic", "MLS weight function"),
     "support_factor": Key(POS, 1.5, "influence factor s in r_I = s max|x_I - x_i|"),
-    "quadrature": Key(_Seven(), 7, "points per background cell"),
+    "quadrature": Key(_CellRule(), 7, "points per background cell (7: the FEM's rule; 28, 63, "
+                      "112 on sub-triangles, for accuracy on smooth problems)"),
+    "edge_quadrature": Key(Integer(ge=1, le=16), 3, "Gauss points per boundary edge (loads, "
+                           "constraints, contact, VCI boundary terms)"),
     "penalty": Key(AutoOr(POS), "auto", "EBC penalty eps_u or auto"),
     "tol_constraint": Key(POS, 1e-6, "relative EBC violation tolerance"),
     "integration": Key(Choice("vci", "gauss"), "vci",
@@ -388,6 +398,7 @@ class Efg:
     weight: str = "quartic"
     support_factor: float = 1.5
     quadrature: int = 7
+    edge_quadrature: int = 3
     penalty: str | float = "auto"
     tol_constraint: float = 1e-6
     integration: str = "vci"
