@@ -4,10 +4,13 @@ Problems and references:
 
 - Lamé tube (``verify/lame_tube``, plane strain, internal pressure p): the linear
   elastic solution :math:`u_r = (1+\\nu)/E\\,[(1-2\\nu) C_1 R + C_2/R]`,
-  :math:`C_1 = p a^2/(b^2-a^2)`, :math:`C_2 = p a^2 b^2/(b^2-a^2)`; the pressure is
-  lowered to 1e-6 MPa so that the finite-strain Hencky solution differs from it by
-  ~5e-7 relative (measured: the L2 error of FEM keeps its rate down to there; at the
-  case's 1e-4 MPa it floors at 5e-5). Error: relative L2 norm of the
+  :math:`C_1 = p a^2/(b^2-a^2)`, :math:`C_2 = p a^2 b^2/(b^2-a^2)`, against the odd
+  part in the load of the finite-strain response, (u(p) - u(-p))/2, at the case's
+  p = 1e-4 MPa: it differs from the linear solution by O(p^3) (~1e-9 relative), where
+  the plain response floors at O(p) (5e-5 at 1e-4 MPa, 5e-7 at 1e-6). The run with -p
+  is the measurement's, not the method's: the wall time is that of the +p run. Tight
+  tolerances (Newton 1e-10, EBC 2e-11 mm = 1e-7 of u_r) keep the solver's own error
+  below the discretization's. Error: relative L2 norm of the
   displacement over the volume points,
   :math:`\\|u_h - u\\|_{L^2} / \\|u\\|_{L^2}` (dV = 2 pi R dA), and the same for the
   displacement gradient (an energy-like norm).
@@ -40,6 +43,11 @@ VARIANTS = {
     # one VCI order above the default: the optimal Lamé rate, but stalls contact cases
     "EFG linear s=1.5 VCI 1": ("efg", ["efg.basis=\"linear\"", "efg.support_factor=1.5",
                                        "efg.vci_order=1"]),
+    # 9 times the volume points, 4 times the edge points: the quadratic basis' optimal
+    # Lamé rate (tests/test_verify_efg.py)
+    "EFG quadratic s=1.5, 63+12 points": ("efg", ["efg.basis=\"quadratic\"",
+                                                  "efg.support_factor=1.5", "efg.quadrature=63",
+                                                  "efg.edge_quadrature=12"]),
 }
 
 
@@ -58,12 +66,13 @@ def lame_solution(case, R: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarr
     return A * R + B / R, A - B / R ** 2, A + B / R ** 2
 
 
-def lame_errors(run: dict) -> dict:
-    """Relative L2 errors of u and of grad u of a finished Lamé run against the exact one."""
+def lame_errors(run: dict, u: np.ndarray | None = None) -> dict:
+    """Relative L2 errors of u and of grad u of a finished Lamé run against the exact
+    one (``u``: other nodal values on the run's discretization, e.g. the odd part)."""
     solver = run["solver"]
     case = solver.case
     pts = solver.problem.disc.volume
-    u = solver.u
+    u = solver.u if u is None else u
     w = pts.weight
     ur, dur, hoop = lame_solution(case, pts.R)
     uh = solver.volume.apply(u) - np.array([1.0, 0.0, 0.0, 1.0, 1.0])   # grad u (5 comps)
@@ -75,6 +84,27 @@ def lame_errors(run: dict) -> dict:
     g[:, 0], g[:, 4] = dur, hoop
     eg = np.sqrt(np.sum(w[:, None] * (uh - g) ** 2) / np.sum(w[:, None] * g ** 2))
     return {"error_L2": float(eu), "error_H1": float(eg)}
+
+
+def _lame_odd_part_errors(run: dict, name: str, overrides: list[str], method: str) -> dict:
+    """:func:`lame_errors` of (u(p) - u(-p))/2, solving again with -p on the same
+    discretization (module docstring); NaN errors when that run fails."""
+    from foamfe.case import build_material
+    from foamfe.problem import build_problem, solver_settings
+    from foamfe.solver import Solver
+
+    case = run["solver"].case
+    i = next(k for k, bc in enumerate(case.boundary) if bc.where == "inner")
+    flipped = load(name, overrides + [f"boundary.{i}.pressure={-case.boundary[i].pressure}"])
+    minus = Solver(build_problem(flipped, run["solver"].problem.disc, build_material(flipped)),
+                   solver_settings(flipped))
+    status, reason = minus.run()
+    if status != "finished":
+        nan = float("nan")
+        return {"error": nan, "error_L2": nan, "error_H1": nan, "status": f"-p run {status}",
+                "reason": reason}
+    errors = lame_errors(run, 0.5 * (run["solver"].u - minus.u))
+    return {**errors, "error": errors["error_L2"]}
 
 
 def _variants(names: list[str] | None):
@@ -91,7 +121,8 @@ def study(problem: str, meshes: list[list[str]], variants: list[str] | None = No
     """
     name = {"lame": "verify/lame_tube", "homogeneous": "verify/homogeneous_compression",
             "indentation": "indentation"}[problem]
-    base = {"lame": ["boundary.2.pressure=1e-6", "solver.tol=1e-8"],
+    base = {"lame": ["solver.tol=1e-10", "efg.tol_constraint=1e-12",
+                     "contact.max_augmentations=400"],
             "homogeneous": ["solver.tol=1e-10"],
             "indentation": []}[problem]
     ref_force, ref_info = None, None
@@ -120,8 +151,7 @@ def study(problem: str, meshes: list[list[str]], variants: list[str] | None = No
             if r["status"] != "finished":
                 row["error"] = float("nan")
             elif problem == "lame":
-                row.update(lame_errors(r))
-                row["error"] = row["error_L2"]
+                row.update(_lame_odd_part_errors(r, name, base + mesh + extra, method))
             elif problem == "homogeneous":
                 from .metrics import analytic_force
                 # at the top face's actual axial displacement (weighted mean of u_z over
