@@ -188,11 +188,12 @@ def plot_study(result: dict, path) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, ax = plt.subplots(figsize=(6, 4.2))
+    fig, ax = plt.subplots(figsize=(8, 4.2))
     drawn = False
     for label in dict.fromkeys(r["variant"] for r in result["rows"]):
+        # bench.json stores a missing error (NaN) as null
         rs = [r for r in result["rows"] if r["variant"] == label
-              and np.isfinite(r["error"]) and r["error"] > 0]
+              and r["error"] is not None and np.isfinite(r["error"]) and r["error"] > 0]
         if rs:
             drawn = True
             ax.loglog([r["wall"] for r in rs], [r["error"] for r in rs], "o-", label=label)
@@ -207,8 +208,8 @@ def plot_study(result: dict, path) -> None:
         title += f" (reference: FEM {result['reference']['dofs']} DOFs)"
     ax.set_title(title, fontsize=9)
     ax.grid(True, which="both", alpha=0.3)
-    if drawn:
-        ax.legend(fontsize=7)
+    if drawn:  # outside the axes: the curves fill the whole plot
+        ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0))
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)

@@ -85,6 +85,19 @@ def write_figures(res: dict, out: Path) -> list[Path]:
     return paths
 
 
+#: what "error" means in each work-precision table (compare/bench_precision.py)
+PRECISION_ERRORS = {
+    "lame": "Error: relative L2 norm of u against the linear Lamé solution, of the odd part "
+            "in the load (u(p) - u(-p))/2 at p = 1e-4 MPa (no geometric-nonlinearity floor); "
+            "the wall time is the +p run's. Newton tol 1e-10 and EBC tolerance 2e-11 mm "
+            "(1e-7 of u_r) keep the solvers' own errors below the discretization's; EFG's "
+            "iterations include the Uzawa updates that tolerance takes (up to ~120 on the "
+            "coarse meshes, which is most of their time).",
+    "homogeneous": "Error: relative difference of the final force from the semi-analytic "
+                   "uniaxial-stress force at the top face's actual displacement.",
+}
+
+
 def _table(header: list[str], rows: list[list]) -> list[str]:
     lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
     lines += ["| " + " | ".join(_f(c) for c in row) + " |" for row in rows]
@@ -177,6 +190,8 @@ def write_markdown(res: dict, path: Path) -> Path:
                 continue
             ref = st.get("reference")
             L += [f"### {st['case']}", ""]
+            if name in PRECISION_ERRORS:
+                L += [PRECISION_ERRORS[name], ""]
             if ref:
                 L += [f"Reference: FEM with {' '.join(ref['overrides'])} ({ref['dofs']} DOFs, "
                       f"{ref['status']}, final force {_f(ref['final_force'], '.6g')} N) — the "

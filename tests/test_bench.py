@@ -88,3 +88,15 @@ def test_bench_parts_and_update(tmp_path):
     assert main(out=tmp_path, mode="smoke", parts=["levers", "throughput"], update=True) == 0
     res = json.loads((tmp_path / "bench.json").read_text())
     assert [u["parts"] for u in res["updates"]] == [["levers", "throughput"]]
+
+
+def test_work_precision_plot_skips_missing_errors(tmp_path):
+    """A stopped run's error is NaN, stored as null in bench.json: the figure re-drawn
+    from bench.json (``--update`` of another part) skips it instead of failing."""
+    from compare.bench_precision import plot_study
+
+    rows = [{"variant": "FEM", "error": e, "wall": w}
+            for e, w in ((1e-3, 0.1), (None, 0.2), (float("nan"), 0.3), (1e-4, 0.4))]
+    plot_study({"problem": "lame", "case": "verify/lame_tube", "rows": rows},
+               tmp_path / "wp.png")
+    assert (tmp_path / "wp.png").stat().st_size > 0
