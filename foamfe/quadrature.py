@@ -24,6 +24,14 @@ def triangle_rule() -> tuple[np.ndarray, np.ndarray]:
     return xi, w
 
 
+def _affine(v: np.ndarray, xi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Images (nt, nq, 2) of reference points xi (nq, 2) in triangles v (nt, 3, 2), and
+    det J (nt,) of x = v_0 + xi_1 (v_1 - v_0) + xi_2 (v_2 - v_0)."""
+    e1, e2 = v[:, 1] - v[:, 0], v[:, 2] - v[:, 0]
+    X = v[:, None, 0] + xi[None, :, :1] * e1[:, None] + xi[None, :, 1:] * e2[:, None]
+    return X, e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0]
+
+
 def composite_triangle_rule(subdivisions: int = 1) -> tuple[np.ndarray, np.ndarray]:
     """The 7-point rule on each of the s^2 congruent sub-triangles of the reference
     triangle (s = ``subdivisions``): 7 s^2 points, sub-triangle by sub-triangle.
@@ -42,9 +50,7 @@ def composite_triangle_rule(subdivisions: int = 1) -> tuple[np.ndarray, np.ndarr
             corners.append(((i, j), (i + 1, j), (i, j + 1)))
             if i + j < s - 1:
                 corners.append(((i + 1, j + 1), (i, j + 1), (i + 1, j)))
-    v = np.array(corners, dtype=float) / s          # (s^2, 3, 2)
-    e1, e2 = v[:, 1] - v[:, 0], v[:, 2] - v[:, 0]
-    X = v[:, None, 0] + xq[None, :, :1] * e1[:, None] + xq[None, :, 1:] * e2[:, None]
+    X, _ = _affine(np.array(corners, dtype=float) / s, xq)
     return X.reshape(-1, 2), np.tile(wq / s**2, s * s)
 
 
@@ -73,10 +79,7 @@ def volume_points(nodes: np.ndarray, cells: np.ndarray, subdivisions: int = 1):
     xi : (nc*nq, 2) reference coordinates of each point in its cell.
     """
     xq, wq = composite_triangle_rule(subdivisions)
-    v = nodes[cells[:, :3]]  # (nc, 3, 2)
-    e1, e2 = v[:, 1] - v[:, 0], v[:, 2] - v[:, 0]
-    det = e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0]
-    X = v[:, None, 0] + xq[None, :, :1] * e1[:, None] + xq[None, :, 1:] * e2[:, None]
+    X, det = _affine(nodes[cells[:, :3]], xq)
     weight = 2 * np.pi * X[..., 0] * np.abs(det)[:, None] * wq[None, :]
     nc, nq = len(cells), len(wq)
     return (X.reshape(-1, 2), weight.ravel(), np.repeat(np.arange(nc), nq),
