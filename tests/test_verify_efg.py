@@ -364,15 +364,20 @@ def _small_strain_lame(nr: int, nz: int, cell_points: int, edge_points: int) -> 
     nu, g, p = case.material.nu, case.geometry, case.boundary[2].pressure
     lam, mu = E * nu / ((1 + nu) * (1 - 2 * nu)), E / (2 * (1 + nu))
     v = disc.volume
-    NR = v.N / v.R[:, None]
-    dR, dZ = v.dN_dR, v.dN_dZ
-    Kp = v.weight[:, None, None] * (
-        v.dN_dR_test[:, :, None] * ((lam + 2 * mu) * dR + lam * NR)[:, None, :]
-        + NR[:, :, None] * (lam * dR + (lam + 2 * mu) * NR)[:, None, :]
-        + mu * v.dN_dZ_test[:, :, None] * dZ[:, None, :])
-    k = v.nodes.shape[1]
-    K = sp.csr_matrix((Kp.ravel(), (np.repeat(v.nodes, k, axis=1).ravel(),
-                                    np.tile(v.nodes, (1, k)).ravel())),
+    ng, k = v.group, v.nodes.shape[1]
+
+    def cells(a):  # (points, k) -> (cells, points of the cell, k): one row per cell
+        return a.reshape(-1, ng, k)
+
+    w = v.weight.reshape(-1, ng, 1)
+    NR, dR, dZ = cells(v.N / v.R[:, None]), cells(v.dN_dR), cells(v.dN_dZ)
+    tR, tZ = cells(v.dN_dR_test), cells(v.dN_dZ_test)
+    Kc = (np.einsum("cpi,cpj->cij", w * tR, (lam + 2 * mu) * dR + lam * NR)
+          + np.einsum("cpi,cpj->cij", w * NR, lam * dR + (lam + 2 * mu) * NR)
+          + np.einsum("cpi,cpj->cij", w * tZ, mu * dZ))
+    rows = v.nodes[::ng]
+    K = sp.csr_matrix((Kc.ravel(), (np.repeat(rows, k, axis=1).ravel(),
+                                    np.tile(rows, (1, k)).ravel())),
                       shape=(disc.nnodes, disc.nnodes))
     inner = disc.boundary["inner"]
     f = np.zeros(disc.nnodes)
@@ -391,8 +396,8 @@ def _small_strain_lame(nr: int, nz: int, cell_points: int, edge_points: int) -> 
 def test_lame_discretization_reaches_the_optimal_l2_rate_with_refined_integration():
     """The quadratic MLS space itself converges at the optimal L2 rate 3 once the
     shape functions are integrated accurately enough: 63 points per cell and 12 per
-    boundary edge give L2 = 1.06e-4, 1.85e-5, 3.26e-6, 4.26e-7 on 4x1 ... 32x8 (rates
-    2.52, 2.50, 2.94; FEM on the same meshes 4.0e-7 on 32x8, the L2-best approximation
+    boundary edge give L2 = 1.04e-4, 1.86e-5, 3.23e-6, 4.10e-7 on 4x1 ... 32x8 (rates
+    2.49, 2.52, 2.98; FEM on the same meshes 4.2e-7 on 32x8, the L2-best approximation
     from the MLS space 2.9e-7). The default 7 / 3 points give 2.8e-4, 3.3e-4, 2.7e-4,
     1.1e-4: both rules matter, the edge rule of the pressure load most (64 times the
     volume points with 3 per edge: no convergence, 4.3e-4 on 16x4)."""
