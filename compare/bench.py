@@ -22,6 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from .bench_common import loadavg, quiet_logs
+from .bench_precision import equal_error_ratios
 
 log = logging.getLogger(__name__)
 
@@ -174,12 +175,19 @@ def headline(res: dict) -> dict:
     sti = st.get("indentation", {})
     lever = [v["efg_to_fem_time"] for v in res.get("levers", {}).get("variants", {}).values()
              if v.get("status") == "finished"]
+    # indentation work-precision: the EFG run closest to FEM at equal error
+    ind_wp = res.get("precision", {}).get("indentation", {})
+    eq = [e for e in (equal_error_ratios(ind_wp) if "rows" in ind_wp else [])
+          if np.isfinite(e["ratio"])]
+    best_eq = min(eq, key=lambda e: e["ratio"], default={})
     return {
         "fem_speedup_vs_felupe": big.get("speedup", nan),
         "fem_iteration_speedup_vs_felupe": big.get("iteration_speedup", nan),
         "fem_overhead_to_solve": split.get("fem_overhead_to_solve", nan),
         "efg_to_fem_time": ind.get("efg_to_fem_time", nan),
         "efg_to_fem_time_best_lever": min(lever, default=nan),
+        "efg_to_fem_time_at_equal_error": best_eq.get("ratio", nan),
+        "efg_to_fem_equal_error": best_eq.get("error", nan),
         "adaptive_steps": sti.get("adaptive_steps", nan),
         "adaptive_error_vs_fine": sti.get("adaptive_error_vs_fine", nan),
         "material_points_per_s_elastic": thr.get("material_points_per_s_elastic", nan),

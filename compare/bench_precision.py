@@ -182,6 +182,38 @@ def study(problem: str, meshes: list[list[str]], variants: list[str] | None = No
     return {"problem": problem, "case": name, "rows": rows, "reference": ref_info}
 
 
+def _finite(x) -> bool:
+    return x is not None and bool(np.isfinite(x)) and x > 0
+
+
+def fem_time_at_error(rows: list[dict], error: float) -> float:
+    """FEM's wall time at ``error``, interpolated log-log between the two consecutive
+    FEM runs (by time) whose errors bracket it; NaN outside FEM's range (no
+    extrapolation). Where the FEM errors are not monotone the first bracket counts:
+    the least time at which FEM reaches that error."""
+    fem = sorted((r["wall"], r["error"]) for r in rows
+                 if r["variant"] == "FEM" and _finite(r["error"]) and _finite(r["wall"]))
+    for (t0, e0), (t1, e1) in zip(fem, fem[1:]):
+        if min(e0, e1) <= error <= max(e0, e1) and e0 != e1:
+            a = np.log(error / e0) / np.log(e1 / e0)
+            return float(np.exp(np.log(t0) + a * np.log(t1 / t0)))
+    return float("nan")
+
+
+def equal_error_ratios(result: dict) -> list[dict]:
+    """Each finished EFG run's wall time against FEM's at the same error
+    (:func:`fem_time_at_error`): ratio > 1 means FEM gets there faster."""
+    out = []
+    for r in result["rows"]:
+        if r["variant"] == "FEM" or not (_finite(r["error"]) and _finite(r["wall"])):
+            continue
+        t_fem = fem_time_at_error(result["rows"], r["error"])
+        out.append({"variant": r["variant"], "mesh": r["mesh"], "dofs": r.get("dofs"),
+                    "error": r["error"], "wall": r["wall"], "fem_wall": t_fem,
+                    "ratio": r["wall"] / t_fem if np.isfinite(t_fem) else float("nan")})
+    return out
+
+
 def plot_study(result: dict, path) -> None:
     """Log-log figure: error against wall time, one line per variant."""
     import matplotlib
@@ -192,8 +224,7 @@ def plot_study(result: dict, path) -> None:
     drawn = False
     for label in dict.fromkeys(r["variant"] for r in result["rows"]):
         # bench.json stores a missing error (NaN) as null
-        rs = [r for r in result["rows"] if r["variant"] == label
-              and r["error"] is not None and np.isfinite(r["error"]) and r["error"] > 0]
+        rs = [r for r in result["rows"] if r["variant"] == label and _finite(r["error"])]
         if rs:
             drawn = True
             ax.loglog([r["wall"] for r in rs], [r["error"] for r in rs], "o-", label=label)

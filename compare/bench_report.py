@@ -7,6 +7,8 @@ from pathlib import Path
 
 import numpy as np
 
+from .bench_precision import equal_error_ratios
+
 log = logging.getLogger(__name__)
 
 PIECES = ("kinematics", "material", "contact", "constraints", "assembly", "gather", "linear")
@@ -118,7 +120,8 @@ def write_markdown(res: dict, path: Path) -> Path:
               "replace (or add to) those of the first run.", ""]
     L += ["## Headline numbers", ""]
     keys = ["fem_speedup_vs_felupe", "fem_iteration_speedup_vs_felupe", "fem_overhead_to_solve",
-            "efg_to_fem_time", "efg_to_fem_time_best_lever", "adaptive_steps", "adaptive_error_vs_fine",
+            "efg_to_fem_time", "efg_to_fem_time_best_lever", "efg_to_fem_time_at_equal_error",
+            "efg_to_fem_equal_error", "adaptive_steps", "adaptive_error_vs_fine",
             "material_points_per_s_elastic", "material_points_per_s_plastic",
             "efg_shape_points_per_s"]
     L += _table(["key", "value"], [[k, res.get(k)] for k in keys])
@@ -207,6 +210,15 @@ def write_markdown(res: dict, path: Path) -> Path:
                         [[r["variant"], " ".join(r["mesh"]), r.get("dofs"), r["status"],
                           r["error"], r["wall"], r.get("iterations")] for r in st["rows"]])
             L += [f"![work-precision](wp_{name}.png)", ""]
+            eq = [e for e in equal_error_ratios(st) if np.isfinite(e["ratio"])]
+            if eq:
+                L += ["EFG against FEM at equal error (FEM's time interpolated log-log "
+                      "between its runs that bracket the EFG error; EFG errors outside "
+                      "FEM's range are left out): ratio < 1 means EFG is faster there.", ""]
+                L += _table(["variant", "mesh", "error", "EFG s", "FEM s at that error",
+                             "EFG/FEM"],
+                            [[e["variant"], " ".join(e["mesh"]), e["error"], e["wall"],
+                              e["fem_wall"], e["ratio"]] for e in eq])
 
     fe = res.get("felupe", {})
     if fe.get("rows"):

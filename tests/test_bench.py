@@ -100,3 +100,20 @@ def test_work_precision_plot_skips_missing_errors(tmp_path):
     plot_study({"problem": "lame", "case": "verify/lame_tube", "rows": rows},
                tmp_path / "wp.png")
     assert (tmp_path / "wp.png").stat().st_size > 0
+
+
+def test_fem_time_at_equal_error_interpolates_within_the_fem_runs():
+    """log-log interpolation between the bracketing FEM runs, no extrapolation; the
+    first bracket (least time) where FEM's errors are not monotone."""
+    from compare.bench_precision import equal_error_ratios, fem_time_at_error
+
+    rows = [{"variant": "FEM", "error": e, "wall": w}
+            for e, w in ((1e-1, 1.0), (1e-2, 10.0), (1e-3, 100.0), (5e-3, 1000.0))]
+    assert fem_time_at_error(rows, 1e-2) == pytest.approx(10.0)
+    assert fem_time_at_error(rows, np.sqrt(1e-1 * 1e-2)) == pytest.approx(np.sqrt(10.0))
+    assert fem_time_at_error(rows, 3e-3) < 100.0           # the first bracket
+    assert np.isnan(fem_time_at_error(rows, 1e-4))         # beyond FEM's range
+    efg = [{"variant": "EFG", "mesh": ["m"], "error": 1e-2, "wall": 5.0},
+           {"variant": "EFG", "mesh": ["n"], "error": None, "wall": 7.0}]
+    (only,) = equal_error_ratios({"rows": rows + efg})
+    assert only["ratio"] == pytest.approx(0.5)
