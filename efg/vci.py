@@ -22,7 +22,10 @@ A correction space richer than the basis needs makes the quadrature error smalle
 smooth non-polynomial stresses (Lamé tube, quadratic basis: the L2 error of u drops
 about tenfold from order 1 to order 2, tests/test_verify_efg.py). The trial
 gradients stay the MLS ones, so F reproduces homogeneous deformations exactly
-(Petrov-Galerkin).
+(Petrov-Galerkin). VCI makes the volume sums consistent with the boundary sums; it does
+not make either accurate for non-polynomial fields, so the optimal Lamé rate needs finer
+rules as well (``efg_discretization(cell_points=63, edge_points=12)``), above all on the
+edges that carry a traction.
 """
 
 from __future__ import annotations
