@@ -86,7 +86,7 @@ def lame_errors(run: dict, u: np.ndarray | None = None) -> dict:
     return {"error_L2": float(eu), "error_H1": float(eg)}
 
 
-def _lame_odd_part_errors(run: dict, name: str, overrides: list[str], method: str) -> dict:
+def _lame_odd_part_errors(run: dict, name: str, overrides: list[str]) -> dict:
     """:func:`lame_errors` of (u(p) - u(-p))/2, solving again with -p on the same
     discretization (module docstring); NaN errors when that run fails."""
     from foamfe.case import build_material
@@ -151,7 +151,7 @@ def study(problem: str, meshes: list[list[str]], variants: list[str] | None = No
             if r["status"] != "finished":
                 row["error"] = float("nan")
             elif problem == "lame":
-                row.update(_lame_odd_part_errors(r, name, base + mesh + extra, method))
+                row.update(_lame_odd_part_errors(r, name, base + mesh + extra))
             elif problem == "homogeneous":
                 from .metrics import analytic_force
                 # at the top face's actual axial displacement (weighted mean of u_z over
