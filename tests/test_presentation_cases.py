@@ -137,3 +137,19 @@ def test_default_mesh_runs_to_the_end(name, method, tmp_path):
     graded (4018 DOFs); minutes each."""
     summary, curve = run(name, method, tmp_path)
     check_finished(summary, curve)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", ["cone_slice", "indentation"])
+def test_default_mesh_agreement_with_the_stronger_tension_tip(name, tmp_path):
+    """Issue #5's goal on the default meshes: FEM and EFG final (= peak) forces within
+    3 %, with k_t = 0.5, where FEM runs to the end (with the default k_t = 0.10 it stops
+    by localization, README). Measured: cone slice 2131.2 / 2150.4 N (+0.90 %; FEM 12 s,
+    EFG 87 s), indentation 147.00 / 148.07 N (+0.73 %; 8 s, 100 s)."""
+    forces = {}
+    for method in ("fem", "efg"):
+        summary, curve = run(name, method, tmp_path / method, ["material.k_t=0.5"])
+        check_finished(summary, curve)
+        forces[method] = (curve["force"][-1], curve["force"].max())
+    (f_fem, p_fem), (f_efg, p_efg) = forces["fem"], forces["efg"]
+    assert abs(f_efg / f_fem - 1) <= 0.03 and abs(p_efg / p_fem - 1) <= 0.03, forces
