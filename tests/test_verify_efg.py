@@ -24,6 +24,7 @@ import pytest
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
+from compare.bench_precision import lame_solution
 from efg import NodeSearch, efg_discretization, group_rows, mls_shape
 from efg.weights import weight_function
 from foamfe.case import build_material, build_mesh, load_case
@@ -244,14 +245,10 @@ def _lame(nr: int, nz: int, basis: str = "quadratic", method: str = "efg",
     if vci_order is not None:
         disc = efg_discretization(build_mesh(case), basis, case.efg.support_factor,
                                   integration="vci", vci_order=vci_order)
-    disc, u, E = _lame_solution(case, method, disc, overrides)
-    nu, g = case.material.nu, case.geometry
-    ri, ro, p = g.inner_radius, g.outer_radius, case.boundary[2].pressure
-    k = p * ri**2 / (E * (ro**2 - ri**2))
-    a, b = (1 + nu) * (1 - 2 * nu) * k, (1 + nu) * k * ro**2
+    disc, u, _ = _lame_solution(case, method, disc, overrides)
 
     def ur(R):
-        return a * R + b / R
+        return lame_solution(case, R)[0]
 
     mesh = disc.mesh
     U = disc.displacement_at_nodes(u)
@@ -361,7 +358,7 @@ def _small_strain_lame(nr: int, nz: int, cell_points: int, edge_points: int) -> 
     disc = efg_discretization(mesh, "quadratic", 1.5, integration="vci",
                               cell_points=cell_points, edge_points=edge_points)
     E = float(build_material(case).youngs_modulus(np.array([case.material.rho_rel]))[0])
-    nu, g, p = case.material.nu, case.geometry, case.boundary[2].pressure
+    nu, p = case.material.nu, case.boundary[2].pressure
     lam, mu = E * nu / ((1 + nu) * (1 - 2 * nu)), E / (2 * (1 + nu))
     v = disc.volume
     ng, k = v.group, v.nodes.shape[1]
@@ -383,9 +380,7 @@ def _small_strain_lame(nr: int, nz: int, cell_points: int, edge_points: int) -> 
     f = np.zeros(disc.nnodes)
     np.add.at(f, inner.nodes, (inner.weight * p)[:, None] * inner.N)
     u = spla.spsolve(K.tocsc(), f)
-    ri, ro = g.inner_radius, g.outer_radius
-    kk = p * ri**2 / (E * (ro**2 - ri**2))
-    exact = (1 + nu) * (1 - 2 * nu) * kk * v.R + (1 + nu) * kk * ro**2 / v.R
+    exact = lame_solution(case, v.R)[0]
     err = (v.N * u[v.nodes]).sum(1) - exact
     L2 = np.sqrt((v.weight * err**2).sum() / (v.weight * exact**2).sum())
     log.info("Lame discretization %dx%d (%d points per cell, %d per edge): L2 %.3e",
