@@ -22,7 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from .bench_common import loadavg, quiet_logs
-from .bench_precision import equal_error_ratios
+from .bench_precision import equal_error_ratios, study
 
 log = logging.getLogger(__name__)
 
@@ -134,7 +134,6 @@ def part_cases(plan: dict) -> dict:
 
 
 def part_precision(plan: dict) -> dict:
-    from .bench_precision import study
     return {name: study(name, p["meshes"], p.get("variants"), p.get("reference"))
             for name, p in plan["precision"].items()}
 

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .bench_precision import equal_error_ratios
+from .bench_precision import equal_error_ratios, plot_study
 
 log = logging.getLogger(__name__)
 
@@ -25,8 +25,6 @@ def write_figures(res: dict, out: Path) -> list[Path]:
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-
-    from .bench_precision import plot_study
 
     paths = []
     sc = res.get("scaling", {})
