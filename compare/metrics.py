@@ -351,7 +351,7 @@ def method_metrics(run: MethodRun) -> dict:
     """Cost and load figures of one method (from run.json and curve.csv)."""
     s = run.summary
     m = {k: s.get(k) for k in ("status", "reason", "steps", "newton_iterations", "wall_time",
-                               "dofs", "cells", "points")}
+                               "dofs", "cells", "points", "lost_ellipticity_points")}
     if run.has_curve:
         f, d = run.curve["force"], run.curve["displacement"]
         k = int(np.argmax(np.abs(f)))

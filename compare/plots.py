@@ -6,8 +6,9 @@
 - ``curve.png``: load-displacement curves of the methods present (and the
   semi-analytic curve of homogeneous uniaxial cases), the EFG-FEM difference below;
 - ``deformed.png`` (q) and ``deformed_p.png``, ``deformed_eps_v_p.png``,
-  ``deformed_rho_rel.png``: deformed shapes at three stages, methods in rows, each
-  TRI6 drawn as four TRI3, the obstacles in place, one colour scale per stage;
+  ``deformed_rho_rel.png``, ``deformed_ellipticity.png``: deformed shapes at three
+  stages, methods in rows, each TRI6 drawn as four TRI3, the obstacles in place, one
+  colour scale per stage (the ellipticity indicator: a fixed one, red where ≤ 0);
 - ``revolved.png``: the final deformed bodies revolved over 270 degrees (pyvista;
   skipped with a warning if it cannot render);
 - ``contact_pressure.png`` for cases with obstacles;
@@ -31,10 +32,18 @@ log = logging.getLogger(__name__)
 #: label and unit of each plotted field
 FIELD_LABELS = {"q": ("von Mises stress q", "MPa"), "p": ("pressure p", "MPa"),
                 "eps_v_p": ("volumetric plastic strain $\\varepsilon_v^p$", "–"),
-                "rho_rel": ("relative density $\\rho^*$", "–")}
+                "rho_rel": ("relative density $\\rho^*$", "–"),
+                "ellipticity": ("ellipticity indicator e (≤ 0: lost)", "–")}
 #: file name of the deformed-shape figure of each field
 DEFORMED_FILES = {"q": "deformed.png", "p": "deformed_p.png",
-                  "eps_v_p": "deformed_eps_v_p.png", "rho_rel": "deformed_rho_rel.png"}
+                  "eps_v_p": "deformed_eps_v_p.png", "rho_rel": "deformed_rho_rel.png",
+                  "ellipticity": "deformed_ellipticity.png"}
+#: fields drawn on the deformed shapes: those compared between the methods, and the
+#: ellipticity indicator (where the model localizes)
+PLOT_FIELDS = FIELDS + ("ellipticity",)
+#: colour map and fixed range of a field (default: viridis over the column's values);
+#: the indicator's sign matters, so it gets a diverging map centred on 0
+FIELD_COLORS = {"ellipticity": ("RdBu", (-1.0, 1.0))}
 OBSTACLE_STYLE = dict(facecolor="0.72", edgecolor="0.25", linewidth=1.0, zorder=5)
 
 
@@ -241,7 +250,7 @@ def _limits(snaps: list[Snapshot], case, times: list[float]) -> tuple[float, ...
 
 
 def plot_deformed(out: Path, runs: dict[str, MethodRun], case=None,
-                  fields=FIELDS, stages: int = 3) -> list[Path]:
+                  fields=PLOT_FIELDS, stages: int = 3) -> list[Path]:
     """Deformed shapes coloured by each field: one figure per field.
 
     Rows: methods; columns: the stages of :func:`select_stages` (each panel states its
@@ -271,12 +280,13 @@ def plot_deformed(out: Path, runs: dict[str, MethodRun], case=None,
             log.warning("deformed shapes: field %r missing in some snapshot; skipped", name)
             continue
         label, unit = FIELD_LABELS.get(name, (name, ""))
+        cmap, fixed = FIELD_COLORS.get(name, ("viridis", None))
         nrows, ncols = len(grid), len(times)
         fig, axes = new_figure(ncols=ncols, nrows=nrows, width=panel_w, height=panel_h)
         axes = np.asarray(axes).reshape(nrows, ncols)
         for j in range(ncols):
             col = [grid[m][j] for m in grid]
-            lo, hi = color_range([s.data[name] for s in col if s is not None])
+            lo, hi = fixed or color_range([s.data[name] for s in col if s is not None])
             for i, (m, snap) in enumerate(zip(grid, col)):
                 ax = axes[i, j]
                 if snap is None:  # the run stopped before this stage
@@ -293,7 +303,7 @@ def plot_deformed(out: Path, runs: dict[str, MethodRun], case=None,
                     continue
                 x = snap.x
                 tri = mtri.Triangulation(x[:, 0], x[:, 1], split_tri6(snap.cells))
-                ax.tripcolor(tri, snap.data[name], shading="gouraud", cmap="viridis",
+                ax.tripcolor(tri, snap.data[name], shading="gouraud", cmap=cmap,
                                   vmin=lo, vmax=hi, rasterized=True)
                 if len(snap.cells) <= 1500:
                     ax.triplot(tri, color="white", linewidth=0.15, alpha=0.5)
@@ -314,7 +324,7 @@ def plot_deformed(out: Path, runs: dict[str, MethodRun], case=None,
             from matplotlib.ticker import FormatStrFormatter
             from matplotlib.colors import Normalize
 
-            sm = ScalarMappable(Normalize(lo, hi), cmap="viridis")
+            sm = ScalarMappable(Normalize(lo, hi), cmap=cmap)
             cb = fig.colorbar(sm, ax=list(axes[:, j]), orientation="horizontal",
                               fraction=0.06, pad=0.02, aspect=25)
             cb.set_label(f"{name} ({unit})" if unit != "–" else f"{name} (–)", fontsize=8)
@@ -322,8 +332,8 @@ def plot_deformed(out: Path, runs: dict[str, MethodRun], case=None,
             cb.ax.xaxis.set_major_formatter(FormatStrFormatter("%.4g"))  # no offset text
             cb.ax.set_xlim(lo, hi)
             cb.ax.tick_params(labelsize=7)
-        fig.suptitle(f"{label} on the deformed shape\n(one colour scale per column)",
-                     fontsize=9.5)
+        scale = "fixed colour scale" if fixed else "one colour scale per column"
+        fig.suptitle(f"{label} on the deformed shape\n({scale})", fontsize=9.5)
         written.append(save(fig, Path(out) / "figures" / DEFORMED_FILES.get(
             name, f"deformed_{name}.png")))
     return written
@@ -521,12 +531,12 @@ def plot_contact_pressure(out: Path, runs: dict[str, MethodRun], case) -> Path |
 
 # ---------------------------------------------------------------- everything
 
-def plot_run(out: Path, fields: tuple[str, ...] = FIELDS) -> list[Path]:
+def plot_run(out: Path, fields: tuple[str, ...] = PLOT_FIELDS) -> list[Path]:
     """All figures of the run directory ``out``, then metrics.json and the report.
 
     Each figure is independent: one that fails is logged (warning) and skipped, so a
     finished run is never lost to a plotting problem. ``fields`` selects the
-    deformed-shape figures (default: all four). Returns the paths written.
+    deformed-shape figures (default: :data:`PLOT_FIELDS`). Returns the paths written.
     """
     out = Path(out)
     runs = load_runs(out)

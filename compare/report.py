@@ -21,6 +21,9 @@ FIGURES = [("curve.png", "Load–displacement curves (lower panel: difference)")
            ("deformed_p.png", "Deformed shapes coloured by p"),
            ("deformed_eps_v_p.png", "Deformed shapes coloured by the volumetric plastic strain"),
            ("deformed_rho_rel.png", "Deformed shapes coloured by the relative density"),
+           ("deformed_ellipticity.png", "Deformed shapes coloured by the ellipticity "
+            "indicator of the tangent (≤ 0, red: lost; there the model localizes and the "
+            "answer depends on the mesh)"),
            ("revolved.png", "Final deformed bodies revolved about the axis (270°)"),
            ("contact_pressure.png", "Along the contact boundary at the final state")]
 
@@ -104,7 +107,9 @@ def report_blocks(out: Path, metrics: dict, case_data: dict | None) -> list[tupl
 
     b.append(("h", 2, "Cost and load"))
     keys = [("status", "status"), ("reason", "reason"), ("dofs", "DOFs"),
-            ("cells", "cells"), ("points", "volume points"), ("steps", "steps"),
+            ("cells", "cells"), ("points", "volume points"),
+            ("lost_ellipticity_points", "points that lost ellipticity (last state)"),
+            ("steps", "steps"),
             ("newton_iterations", "Newton iterations"), ("wall_time", "wall time (s)"),
             ("t_final", "last t"), ("final_displacement", "final displacement (mm)"),
             ("final_force", "final force (N)"), ("peak_force", "peak force (N)"),

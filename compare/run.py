@@ -121,9 +121,15 @@ def _progress(quiet: bool):
     return tqdm(total=1.0, unit="t", bar_format="{l_bar}{bar}| t={n:.3f} [{elapsed}<{remaining}]")
 
 
-def point_fields(state) -> dict[str, np.ndarray]:
-    """Per-volume-point fields written to the snapshots."""
-    return {"q": state.q, "p": state.p, "eps_v_p": state.eps_v_p, "rho_rel": state.rho_rel}
+def point_fields(solver) -> dict[str, np.ndarray]:
+    """Per-volume-point fields written to the snapshots: q, p, eps_v_p, rho_rel and the
+    ellipticity indicator of the last converged tangent
+    (:func:`foamfe.material.localization.ellipticity`: <= 0 where it has lost
+    ellipticity, i.e. where the model localizes)."""
+    from foamfe.material import ellipticity
+    state = solver.state
+    return {"q": state.q, "p": state.p, "eps_v_p": state.eps_v_p, "rho_rel": state.rho_rel,
+            "ellipticity": ellipticity(solver.committed_tangent())}
 
 
 def node_fields(solver) -> dict[str, np.ndarray] | None:
@@ -184,7 +190,7 @@ def run_method(case, method: str, mesh, out: Path, quiet: bool = False,
                        "points": disc.volume.size}
             writer.write_summary(summary)
             if data is None:
-                writer.write_fields(0.0, solver.u, point_fields(solver.state),
+                writer.write_fields(0.0, solver.u, point_fields(solver),
                                     node_fields(solver))
             committed = _frozen(solver.checkpoint())  # state of the last curve row
         every = case.output.checkpoint_every
@@ -204,7 +210,7 @@ def run_method(case, method: str, mesh, out: Path, quiet: bool = False,
                     row.update(viscous=rec.viscous, viscous_work=rec.viscous_work)
                 writer.write_step(row)
                 if rec.output and case.output.fields:
-                    writer.write_fields(rec.t, solver.u, point_fields(solver.state),
+                    writer.write_fields(rec.t, solver.u, point_fields(solver),
                                         node_fields(solver))
                 if every and rec.step % every == 0:
                     writer.save_checkpoint({**committed, "wall_time": wall})
@@ -225,15 +231,30 @@ def run_method(case, method: str, mesh, out: Path, quiet: bool = False,
                 bar.close()
         with guard.deferred():
             summary.update(status=status, reason=reason,
-                           wall_time=wall0 + time.perf_counter() - t0)
+                           wall_time=wall0 + time.perf_counter() - t0,
+                           lost_ellipticity_points=lost_ellipticity(solver))
             if status != "finished":
                 writer.save_checkpoint({**committed, "wall_time": summary["wall_time"]})
+                snaps = writer.snapshots()
+                if case.output.fields and solver.step and (not snaps or snaps[-1][0] < solver.t):
+                    # the last converged state, where the run stopped, as a snapshot too
+                    writer.write_fields(solver.t, solver.u, point_fields(solver),
+                                        node_fields(solver))
             writer.write_summary(summary)
     (log.info if status == "finished" else log.warning)(
-        "%s: %s (%s) — %d steps, %d Newton iterations, %.2f s, %d DOFs", method.upper(),
-        status, reason, summary["steps"], summary["newton_iterations"], summary["wall_time"],
-        summary["dofs"])
+        "%s: %s (%s) — %d steps, %d Newton iterations, %.2f s, %d DOFs; %d of %d points "
+        "have lost ellipticity", method.upper(), status, reason, summary["steps"],
+        summary["newton_iterations"], summary["wall_time"], summary["dofs"],
+        summary["lost_ellipticity_points"], summary["points"])
     return summary
+
+
+def lost_ellipticity(solver) -> int:
+    """Volume points whose last converged tangent has lost ellipticity (Rice's
+    criterion, :func:`foamfe.material.localization.ellipticity` <= 0): where they are,
+    the quasi-static problem is ill-posed and the answer depends on the mesh."""
+    from foamfe.material import ellipticity
+    return int(np.count_nonzero(ellipticity(solver.committed_tangent()) <= 0))
 
 
 def check_restart_case(out: Path, text: str) -> None:

@@ -138,6 +138,7 @@ class Solver:
         self.state: MaterialState = problem.material.initial_state(disc.volume.size)
         self.trial: MaterialState | None = None
         self.f_int = np.zeros(self.ndofs)
+        self.tangent: np.ndarray | None = None  # material dP/dF of the last converged step
         self.history: list[StepRecord] = []
         self.viscous = self.viscous_work = 0.0
         # share of Problem.damping in use (see _adapt_stabilization)
@@ -377,6 +378,7 @@ class Solver:
         self.dt_last = dt
         self.u = u
         self.state = upd.state
+        self.tangent = upd.A
         self.f_int = f_int
         for term in self.problem.terms:
             term.commit()
@@ -440,6 +442,16 @@ class Solver:
                 self.dt = dt
         return "finished", "reached t = 1"
 
+    def committed_tangent(self) -> np.ndarray:
+        """(n, 5, 5) material tangent dP/dF of the last converged step: the algorithmic
+        tangent of its final iterate. Before the first step (or the first step after a
+        restart, whose checkpoint holds no tangent), that of a zero increment from the
+        committed state, i.e. the elastic one."""
+        if self.tangent is None:
+            F = self.volume.apply(self.u)
+            self.tangent = self.problem.material.update(F, self.state, tangent=True).A
+        return self.tangent
+
     # --- restart --------------------------------------------------------------------
     def checkpoint(self) -> dict:
         """Everything needed to resume from the last converged step."""
@@ -463,6 +475,7 @@ class Solver:
         self.viscous_work = float(data.get("viscous_work", 0.0))
         self.damping_scale = float(data.get("damping_scale", self.damping_scale))
         self.state = MaterialState(**{k: np.array(data[f"state.{k}"]) for k in vars(self.state)})
+        self.tangent = None
         for term in self.problem.terms:
             prefix = f"{term.name}."
             part = {k[len(prefix):]: np.array(v) for k, v in data.items() if k.startswith(prefix)}

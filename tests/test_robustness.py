@@ -103,7 +103,30 @@ def test_divergence_stops_after_cutback_with_partial_results(tmp_path):
         assert float(m[3]) * 0.5 < MIN_STEP <= float(m[3])  # cut back down to min_step
         t_fail = float(m[2])
         assert t_fail < 1.0 and (len(rows) == 0 or t_fail > rows[-1, 0])
+        assert summary["lost_ellipticity_points"] == 0
     assert (out / "report.md").exists()  # the figures/report of a stopped run
+
+
+def test_a_stopped_run_keeps_its_last_converged_state_as_a_snapshot(tmp_path):
+    """25 mm on a 20 mm cylinder in steps of 1/25 with one output (t = 1): FEM converges
+    10 steps, then stops at the densification; that last state is in fields.pvd too."""
+    import meshio
+
+    out = tmp_path / "late_stop"
+    r = subprocess.run(compare_cmd("run", str(CASE), "--out", str(out), "--method", "fem",
+                                   sets=["obstacle.0.displacement=[0.0, -25.0]",
+                                         "loading.min_step=1e-2", "loading.steps=25",
+                                         "loading.outputs=1"]),
+                       cwd=ROOT, capture_output=True, text=True, timeout=600)
+    assert r.returncode == 1, r.stderr
+    summary, rows = check_consistent(out / "fem", "stopped")
+    assert len(rows) > 0
+    snaps = re.findall(r'timestep="([^"]+)"[^>]*file="([^"]+)"',
+                       (out / "fem" / "fields.pvd").read_text())
+    assert [float(t) for t, _ in snaps] == pytest.approx([0.0, rows[-1, 0]], abs=1e-14)
+    e = meshio.read(out / "fem" / snaps[-1][1]).point_data["ellipticity"]
+    assert np.all((e > -1 - 1e-12) & (e <= 1 + 1e-12))
+    assert summary["lost_ellipticity_points"] == 0  # homogeneous hardening compression
 
 
 def test_no_converged_step_exit_1_and_clean_files(tmp_path):
