@@ -71,9 +71,20 @@ def test_softened_axial_stiffness_loses_ellipticity_at_the_critical_value(k, los
     assert d0 == pytest.approx(mu * (lam + 2 * mu + k), rel=1e-13)
     e = ellipticity(A)[0]
     assert (e <= 0) == lost
-    # against a 100x finer brute-force scan: the 1 degree sampling costs < 1e-3 of scale
+    # against a brute-force scan every 0.01 degree (the scale is the sampled maximum)
     fine = brute_force_det(A, np.linspace(0, np.pi, 18001))[0]
-    assert e == pytest.approx(fine.min() / np.abs(fine).max(), abs=1e-3)
+    scale = np.abs(brute_force_det(A, np.arange(36) * np.pi / 36)).max()
+    assert e == pytest.approx(fine.min() / scale, abs=1e-6)
+
+
+def test_refined_minimum_of_random_tangents_against_a_fine_scan():
+    rng = np.random.default_rng(11)
+    A = rng.standard_normal((200, 5, 5))
+    fine = brute_force_det(A, np.linspace(0, np.pi, 7201))
+    coarse = brute_force_det(A, np.arange(36) * np.pi / 36)
+    exact = fine.min(axis=1) / np.abs(coarse).max(axis=1)
+    err = np.abs(ellipticity(A) - exact)
+    assert np.median(err) < 1e-5 and err.max() < 1e-3, (np.median(err), err.max())
 
 
 def test_zero_tangent_is_reported_as_elliptic_not_nan():

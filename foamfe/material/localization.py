@@ -50,14 +50,22 @@ def acoustic_quartic(A: np.ndarray) -> np.ndarray:
     return product(quadratic(0, 0), quadratic(1, 1)) - product(quadratic(0, 1), quadratic(1, 0))
 
 
-def ellipticity(A: np.ndarray, angles: int = 180) -> np.ndarray:
+def _form_basis(theta: np.ndarray) -> np.ndarray:
+    """(5, len(theta)) monomials cos^(4-j) sin^j of the quartic form."""
+    c, s = np.cos(theta), np.sin(theta)
+    return np.stack([c ** (4 - j) * s ** j for j in range(5)])
+
+
+def ellipticity(A: np.ndarray, angles: int = 36) -> np.ndarray:
     """Normalized ellipticity indicator at every point.
 
     .. math:: e = \\frac{\\min_\\theta \\det Q(\\theta)}{\\max_\\theta |\\det Q(\\theta)|}
               \\in [-1, 1]
 
     e = 1 for an isotropic elastic tangent (det Q independent of N), e ≤ 0 where the
-    tangent has lost ellipticity. θ is sampled every 180°/``angles``.
+    tangent has lost ellipticity. det Q (period π in θ) is sampled at ``angles``
+    normals; the smallest sample is refined twice at the vertex of the parabola
+    through it and its neighbours at ±Δθ, then ±Δθ/4 (the maximum is the sampled one).
 
     Parameters
     ----------
@@ -68,9 +76,26 @@ def ellipticity(A: np.ndarray, angles: int = 180) -> np.ndarray:
     -------
     (n,) e (1 where det Q vanishes for every N, i.e. A = 0).
     """
-    theta = np.arange(angles) * (np.pi / angles)
-    c, s = np.cos(theta), np.sin(theta)
-    basis = np.stack([c ** (4 - j) * s ** j for j in range(5)])  # (5, angles)
-    d = acoustic_quartic(A) @ basis                              # (n, angles)
+    step = np.pi / angles
+    a = acoustic_quartic(A)
+    d = a @ _form_basis(np.arange(angles) * step)                # (n, angles)
+
+    a0, a1, a2, a3, a4 = a.T.copy()
+
+    def value(theta):  # the quartic at one θ per point, nested in sin θ
+        c, s = np.cos(theta), np.sin(theta)
+        c2 = c * c
+        return a0 * c2 * c2 + s * (a1 * c2 * c + s * (a2 * c2 + s * (a3 * c + s * a4)))
+
+    theta, h = d.argmin(axis=1) * step, step
+    low = d.min(axis=1)
+    for _ in range(2):
+        left, mid, right = value(theta - h), value(theta), value(theta + h)
+        curvature = left - 2 * mid + right
+        shift = np.divide(0.5 * (left - right), curvature, out=np.zeros(len(d)),
+                          where=curvature > 0)
+        theta = theta + np.clip(shift, -1.0, 1.0) * h
+        low = np.minimum(low, value(theta))
+        h /= 4
     scale = np.abs(d).max(axis=1)
-    return np.divide(d.min(axis=1), scale, out=np.ones(len(d)), where=scale > 0)
+    return np.divide(low, scale, out=np.ones(len(d)), where=scale > 0)
