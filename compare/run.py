@@ -242,10 +242,9 @@ def run_method(case, method: str, mesh, out: Path, quiet: bool = False,
                                         node_fields(solver))
             writer.write_summary(summary)
     (log.info if status == "finished" else log.warning)(
-        "%s: %s (%s) — %d steps, %d Newton iterations, %.2f s, %d DOFs; %d of %d points "
-        "have lost ellipticity", method.upper(), status, reason, summary["steps"],
-        summary["newton_iterations"], summary["wall_time"], summary["dofs"],
-        summary["lost_ellipticity_points"], summary["points"])
+        "%s: %s (%s) — %d steps, %d Newton iterations, %.2f s, %d DOFs", method.upper(),
+        status, reason, summary["steps"], summary["newton_iterations"], summary["wall_time"],
+        summary["dofs"])
     return summary
 
 

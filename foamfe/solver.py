@@ -20,6 +20,7 @@ from .assembly import Assembly, PointOperator
 from .discretization import Discretization
 from .linsolve import LinearSolver
 from .material.base import Material, MaterialState
+from .material.localization import ellipticity
 
 log = logging.getLogger(__name__)
 
@@ -48,7 +49,12 @@ class SolverSettings:
 
 
 class StepFailed(Exception):
-    """A step could not be completed; the reason says which check failed and where."""
+    """A step could not be completed; the reason says which check failed and where,
+    ``where`` is that place (R, Z) in the reference configuration when there is one."""
+
+    def __init__(self, reason: str, where: np.ndarray | None = None):
+        super().__init__(reason)
+        self.where = where
 
 
 class Term(Protocol):
@@ -176,13 +182,14 @@ class Solver:
             i = int(np.argmin(J))
             pts = self.problem.disc.volume
             raise StepFailed(f"inverted cell: J = {J[i]:.3g} <= 0 at point {i} "
-                             f"(R = {pts.R[i]:.4g}, Z = {pts.Z[i]:.4g})")
+                             f"(R = {pts.R[i]:.4g}, Z = {pts.Z[i]:.4g})", pts.X[i])
         upd = self.problem.material.update(F, self.state, tangent=True)
         if np.any(upd.failed):
             i = int(np.flatnonzero(upd.failed)[0])
             pts = self.problem.disc.volume
             raise StepFailed(f"return mapping failed at {int(upd.failed.sum())} points "
-                             f"(first: point {i}, R = {pts.R[i]:.4g}, Z = {pts.Z[i]:.4g})")
+                             f"(first: point {i}, R = {pts.R[i]:.4g}, Z = {pts.Z[i]:.4g})",
+                             pts.X[i])
         vectors, matrices = {}, {"volume": upd.A}
         for term in self.problem.terms:
             vectors[term.name], matrices[term.name] = term.evaluate(term.operator.apply(u), t)
@@ -245,12 +252,27 @@ class Solver:
             raise StepFailed("line search: no trial point could be evaluated")
         return best[1], best[2]
 
-    def _largest_residual(self, R: np.ndarray) -> str:
-        """Where the failed solve left the largest residual (the "where" of a stop)."""
+    def _largest_residual(self, R: np.ndarray) -> tuple[str, np.ndarray]:
+        """Where the failed solve left the largest residual (the "where" of a stop):
+        its description and the node's reference position."""
         dof = int(self.free[np.argmax(np.abs(R[self.free]))])
         X = self.problem.disc.mesh.nodes[dof // 2]
         return (f"largest residual {R[dof]:.3g} N in u_{'rz'[dof % 2]} of node {dof // 2} "
-                f"(R = {X[0]:.4g}, Z = {X[1]:.4g})")
+                f"(R = {X[0]:.4g}, Z = {X[1]:.4g})"), X
+
+    def _localization_note(self, where: np.ndarray | None) -> str:
+        """How close the place of a stop is to the points whose last converged tangent
+        has lost ellipticity (:func:`foamfe.material.localization.ellipticity`), as a
+        clause for the stop reason ("" when none has or the stop names no place)."""
+        if where is None:
+            return ""
+        lost = ellipticity(self.committed_tangent()) <= 0
+        if not lost.any():
+            return ""
+        d = np.hypot(*(self.problem.disc.volume.X[lost] - where).T).min()
+        return (f"; {int(lost.sum())} points of the last converged state have lost "
+                f"ellipticity, the nearest {d:.3g} mm from there (localization: the "
+                f"quasi-static problem is ill-posed there, see the ellipticity field)")
 
     #: consecutive failed attempts of a step after which adaptive stabilization engages
     #: (one or two cutbacks are ordinary; a third means the path is hard to follow)
@@ -292,8 +314,9 @@ class Solver:
             if it == s.max_iter:
                 break
             if it > 3 and residuals[-1] > 1e3 * residuals[0]:
-                raise StepFailed(f"Newton diverged (|R|/ref = {residuals[-1]:.3g}; "
-                                 f"{self._largest_residual(R)})")
+                text, where = self._largest_residual(R)
+                raise StepFailed(f"Newton diverged (|R|/ref = {residuals[-1]:.3g}; {text})",
+                                 where)
             if residuals[-1] < 0.5 * best:
                 best, best_it = residuals[-1], it
             if residuals[-1] <= min(residuals):
@@ -304,9 +327,10 @@ class Solver:
                              "%.3g <= %g tol (stall_tol_factor)", kept[3], s.stall_tol_factor)
                     residuals.append(kept[3])
                     return kept[0], kept[1], kept[2], it, residuals
+                text, where = self._largest_residual(R)
                 raise StepFailed(f"Newton stagnated at |R|/ref = {residuals[-1]:.3g} "
                                  f"(best {best:.3g}, tol {s.tol:g}) after {it} iterations; "
-                                 f"{self._largest_residual(R)}")
+                                 f"{text}", where)
             # modified Newton: reuse the last factorization while it still halves |R|
             reuse = it % s.tangent_every != 0 and not refresh
             try:
@@ -325,9 +349,9 @@ class Solver:
             R, K, upd, ref, f_int = trial
             refresh = reuse and np.linalg.norm(R[free]) > 0.5 * rn
             log.debug("    it %2d  |R|/ref %.3e  alpha %.3f", it + 1, rn / ref, alpha)
+        text, where = self._largest_residual(R)
         raise StepFailed(f"Newton did not converge in {s.max_iter} iterations "
-                         f"(|R|/ref = {residuals[-1]:.3g}, tol {s.tol:g}; "
-                         f"{self._largest_residual(R)})")
+                         f"(|R|/ref = {residuals[-1]:.3g}, tol {s.tol:g}; {text})", where)
 
     # --- one load step --------------------------------------------------------------
     def _try_step(self, t_new: float, dt: float):
@@ -415,7 +439,8 @@ class Solver:
                 self._adapt_stabilization(failures=failures)
                 if not s.adaptive or dt * s.cutback < s.min_step:
                     return "stopped", (f"step {self.step + 1} at t = {t_new:.6g} "
-                                       f"(dt = {dt:.3g}) failed: {err}")
+                                       f"(dt = {dt:.3g}) failed: {err}"
+                                       + self._localization_note(err.where))
                 log.info("step %d  t=%.5f  dt=%.3g failed (%s); cutting back",
                          self.step + 1, t_new, dt, err)
                 self.dt = dt * s.cutback

@@ -129,6 +129,21 @@ def test_uniaxial_default_mesh_runs_to_the_end(tmp_path):
     check_finished(summary, curve)
 
 
+def test_indentation_default_stop_is_diagnosed_as_localization(tmp_path):
+    """FEM on the default indentation (k_t = 0.10) stops at 1.04 mm (README); the stop
+    reason places the largest residual next to points whose tangent has lost
+    ellipticity (measured: 48 points, the nearest 0.12 mm away). About 20 s."""
+    import re
+
+    summary, curve = run("indentation", "fem", tmp_path)
+    assert summary["status"] == "stopped"
+    m = re.search(r"; (\d+) points of the last converged state have lost ellipticity, the "
+                  r"nearest (\S+) mm from there \(localization", summary["reason"])
+    assert m, summary["reason"]
+    assert int(m[1]) == summary["lost_ellipticity_points"] > 0
+    assert float(m[2]) < 1.0  # the cells there are about 1.2 mm
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("method", ["fem", "efg"])
 @pytest.mark.parametrize("name", ["cone_slice", "indentation"])
