@@ -433,8 +433,7 @@ class Solver:
             try:
                 u, upd, f_int, its, res = self._try_step(t_new, dt)
             except StepFailed as err:
-                for term in self.problem.terms:
-                    term.rollback()
+                self.rollback()
                 failures += 1
                 self._adapt_stabilization(failures=failures)
                 if not s.adaptive or dt * s.cutback < s.min_step:
@@ -466,6 +465,13 @@ class Solver:
             elif s.adaptive:
                 self.dt = dt
         return "finished", "reached t = 1"
+
+    def rollback(self) -> None:
+        """Return the boundary terms to the last converged step (after a failed or an
+        interrupted one; u, the material state and the tangent are only replaced on
+        commit)."""
+        for term in self.problem.terms:
+            term.rollback()
 
     def committed_tangent(self) -> np.ndarray:
         """(n, 5, 5) material tangent dP/dF of the last converged step: the algorithmic

@@ -366,3 +366,23 @@ def test_auto_penalty():
     np.testing.assert_allclose(eT, 0.1 * eN)
     with pytest.raises(ValueError):
         auto_penalty(0.0, 1.0)
+
+
+def test_term_rollback_restores_the_converged_response():
+    """After a failed trial the term reports the last converged step again: its load
+    and contact pressure are what a stopped run's curve and last snapshot show."""
+    from foamfe.contact.term import ContactTerm
+
+    mesh, pts = boundary_points()
+    term = ContactTerm("top", Plate([0.0, 2.0], [0.0, -1.0]), pts, 100.0, 10.0, 1e-3)
+    y = np.zeros((pts.size, 2))
+    y[:, 1] = 0.01
+    term.evaluate(y, 0.0)
+    term.commit()
+    load, t_N = term.load(), term.response.t_N.copy()
+    assert load > 0
+    term.evaluate(3 * y, 0.0)  # a trial that fails
+    assert term.load() > 2 * load
+    term.rollback()
+    assert term.load() == load
+    np.testing.assert_array_equal(term.response.t_N, t_N)

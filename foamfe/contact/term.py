@@ -44,7 +44,8 @@ class ContactTerm:
         self.operator = PointOperator.displacement(points)
         self.X = points.X
         self.tol_gap = tol_gap
-        self.response = None
+        self.response = None   # of the last evaluation
+        self._committed = None  # of the last converged step
 
     def evaluate(self, y: np.ndarray, t: float):
         p = self.pair
@@ -68,9 +69,13 @@ class ContactTerm:
 
     def commit(self) -> None:
         self.pair.commit(self.response)
+        self._committed = self.response
 
     def rollback(self) -> None:
+        """Back to the last converged step, its response included (what the reaction,
+        the load and the contact pressure of a stopped run report)."""
         self.pair.rollback()
+        self.response = self._committed
 
     def reaction(self) -> np.ndarray:
         """(2,) total force the obstacle applies to the body (N, over 2*pi)."""
