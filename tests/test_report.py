@@ -57,7 +57,8 @@ def point_fields(disc, t, q_factor=1.0):
     n = disc.volume.size
     c = np.ones(n)
     return {"q": q_factor * (0.08 + 0.1 * t) * c, "p": (0.03 + 0.04 * t) * c,
-            "eps_v_p": 0.3 * t * c, "rho_rel": 0.049 / (1.0 - 0.5 * t) * c}
+            "eps_v_p": 0.3 * t * c, "rho_rel": 0.049 / (1.0 - 0.5 * t) * c,
+            "ellipticity": np.linspace(-0.5, 1.0, n)}
 
 
 def write_method(out, case, disc, method, times, force_factor=1.0, u_factor=1.0,
@@ -248,7 +249,8 @@ def test_plot_run_writes_every_figure_and_the_report(both_dir):
     written = plot_run(both_dir)
     names = {p.name for p in written}
     expected = {"curve.png", "deformed.png", "deformed_p.png", "deformed_eps_v_p.png",
-                "deformed_rho_rel.png", "revolved.png", "contact_pressure.png",
+                "deformed_rho_rel.png", "deformed_ellipticity.png", "revolved.png",
+                "contact_pressure.png",
                 "metrics.json", "report.md", "report.html"}
     assert expected <= names, expected - names
     for p in written:
