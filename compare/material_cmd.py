@@ -136,6 +136,10 @@ def run_material(case, path: str, strain: float, steps: int = 100,
     params = foam_parameters(case)
     hard = build_hardening(case, params) if case.material.model == "crushable_foam" else None
     mat = build_material(case)
+    if case.material.relaxation_time > 0:
+        log.warning("material.relaxation_time = %g is not used here: the paths have no "
+                    "time scale, so the rate-independent model is driven",
+                    case.material.relaxation_time)
     result = run_path(mat, path, float(strain), steps)
     csv = write_csv(out / "material.csv", result)
     log.info("wrote %s (%d rows)", csv, len(result["strain"]))

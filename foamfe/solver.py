@@ -183,7 +183,7 @@ class Solver:
             pts = self.problem.disc.volume
             raise StepFailed(f"inverted cell: J = {J[i]:.3g} <= 0 at point {i} "
                              f"(R = {pts.R[i]:.4g}, Z = {pts.Z[i]:.4g})", pts.X[i])
-        upd = self.problem.material.update(F, self.state, tangent=True)
+        upd = self.problem.material.update(F, self.state, tangent=True, dt=t - self.t)
         if np.any(upd.failed):
             i = int(np.flatnonzero(upd.failed)[0])
             pts = self.problem.disc.volume

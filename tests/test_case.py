@@ -79,6 +79,7 @@ def test_defaults_of_a_minimal_case():
     assert (c.material.hardening.h, c.material.hardening.s_d, c.material.hardening.eps_d) == \
         (0.05, 0.002, 0.25)
     assert c.material.p_c_min_fraction == 0.05
+    assert c.material.relaxation_time == 0.0  # rate-independent, as in SPEC.md
     assert (c.loading.steps, c.loading.adaptive, c.loading.outputs, c.loading.max_steps,
             c.loading.min_step, c.loading.growth, c.loading.cutback) == \
         (20, True, 10, 2000, 1e-6, 1.5, 0.5)
@@ -140,6 +141,7 @@ def test_material_ranges_and_k():
                         ("nu = 0.5", "material.nu"), ("nu_p = -1", "material.nu_p"),
                         ("rho_rel = 1.2", "material.rho_rel"), ("k_t = 1.0", "material.k_t"),
                         ("p_c_min_fraction = 0", "material.p_c_min_fraction"),
+                        ("relaxation_time = -1e-3", "material.relaxation_time"),
                         ('model = "elastic"', "material.model"), ("gamma = -1", "material.gamma")]:
         assert error_of(base + line + "\n").field == field, line
     assert parse_case(base + "nu_p = 0.5\nsigma_c0 = 0.12\n").material.k == pytest.approx(0.12 / 0.04047)

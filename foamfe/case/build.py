@@ -56,4 +56,5 @@ def build_material(case: Case):
     params = foam_parameters(case)
     if case.material.model == "hencky":
         return Hencky(params)
-    return CrushableFoam(params, build_hardening(case, params))
+    return CrushableFoam(params, build_hardening(case, params),
+                         relaxation_time=case.material.relaxation_time)

@@ -149,6 +149,9 @@ MATERIAL_KEYS = {
     "k_t": Key(Number(ge=0.0, lt=1.0), 0.10, "p_t / p_c0, hydrostatic tensile strength "
                                              "ratio (p_t < p_c0)"),
     "p_c_min_fraction": Key(Number(gt=0.0, lt=1.0), 0.05, "floor p_c >= fraction * p_c0"),
+    "relaxation_time": Key(Number(ge=0.0), 0.0,
+                           "Duvaut-Lions relaxation time eta, in units of the load history "
+                           "(t in [0, 1]); 0 = rate-independent, as in SPEC.md"),
 }
 HARDENING_KIND = Key(Choice("analytic", "table"), "analytic", "hardening law")
 HARDENING_KINDS = {
@@ -198,6 +201,7 @@ class MaterialSpec:
     p_c0: float = MATERIAL_KEYS["p_c0"].default
     k_t: float = MATERIAL_KEYS["k_t"].default
     p_c_min_fraction: float = MATERIAL_KEYS["p_c_min_fraction"].default
+    relaxation_time: float = MATERIAL_KEYS["relaxation_time"].default
     hardening: Hardening = Hardening()
 
     @property

@@ -95,8 +95,10 @@ class Material(Protocol):
         """The undeformed, stress-free state at n points."""
         ...
 
-    def update(self, F: np.ndarray, state: MaterialState, tangent: bool = True) -> MaterialUpdate:
-        """Stress (and tangent) at deformation gradient F from the committed state."""
+    def update(self, F: np.ndarray, state: MaterialState, tangent: bool = True,
+               dt: float | None = None) -> MaterialUpdate:
+        """Stress (and tangent) at deformation gradient F from the committed state; dt
+        is the time since it (None: no time scale, for rate-independent use)."""
         ...
 
     def youngs_modulus(self, rho_rel: np.ndarray) -> np.ndarray:

@@ -40,6 +40,22 @@ _DELTA = np.array([1.0, 0.0, 1.0, 1.0])   # identity in (rr, rz, zz, tt)
 _IDENTITY_F = np.array([1.0, 0.0, 0.0, 1.0, 1.0])
 
 
+def _blend_coefficients(cf, r, K, ev, ginv_inf, ginv):
+    """Tangent coefficients (see :mod:`foamfe.material.tangent`) of the Duvaut–Lions
+    stress (τ_tr + r τ_∞)/(1 + r).
+
+    The trial's are a_v = K, a_eta = K ε_v, b_eta = 1 (a_e = b_v = b_e = 0) with its
+    deviator s_tr; the return's multiply s_∞ = g_∞⁻¹ s_tr. Both deviators are written
+    as multiples of the blended s = ginv s_tr, ginv = (1 + r g_∞⁻¹)/(1 + r), so the s
+    terms are rescaled by 1/ginv (the trial's) and g_∞⁻¹/ginv (the return's).
+    """
+    a_v, a_e, a_eta, b_v, b_e, b_eta = cf
+    w, wr = 1.0 / (1.0 + r), r / (1.0 + r)
+    to_s = ginv_inf / ginv
+    return (w * K + wr * a_v, wr * a_e, w * K * ev + wr * a_eta,
+            wr * to_s * b_v, wr * to_s * b_e, (w + wr * ginv_inf * b_eta) / ginv)
+
+
 class CrushableFoam:
     """Finite-strain crushable foam with volumetric hardening (implements ``Material``).
 
@@ -51,19 +67,25 @@ class CrushableFoam:
     yield_tol : a trial state is plastic when Phi_tr > yield_tol * p_c0^2.
     max_iter : local Newton iterations.
     substeps : numbers of substeps tried, in order, where the local solve fails.
+    relaxation_time : η of the optional Duvaut–Lions viscoplastic regularization, in the
+        units of the ``dt`` given to :meth:`update` (the solver's pseudo-time t ∈ [0, 1]);
+        0 (default) is the rate-independent model of SPEC.md. See :meth:`update`.
     """
 
     elastic_only = False
 
     def __init__(self, params: FoamParameters, hardening: Hardening | None = None, *,
                  chunk: int = 8192, yield_tol: float = 1e-12, max_iter: int = 80,
-                 substeps: tuple[int, ...] = (4, 16)) -> None:
+                 substeps: tuple[int, ...] = (4, 16), relaxation_time: float = 0.0) -> None:
         self.params = params
         self.hardening = analytic_hardening(params) if hardening is None else hardening
         self.chunk = int(chunk)
         self.yield_tol = float(yield_tol)
         self.max_iter = int(max_iter)
         self.substeps = tuple(substeps)
+        if not relaxation_time >= 0.0:
+            raise ValueError(f"relaxation_time must be >= 0, got {relaxation_time!r}")
+        self.relaxation_time = float(relaxation_time)
 
     # -- contract -------------------------------------------------------------------------
     def initial_state(self, n: int) -> MaterialState:
@@ -90,8 +112,17 @@ class CrushableFoam:
         pc = self.hardening.p_c(eps_v_p) if not self.elastic_only else np.full(p.shape, prm.p_c0)
         return 1.5 * ss / prm.alpha ** 2 + (p + prm.p_t) * (p - pc)
 
-    def update(self, F: np.ndarray, state: MaterialState, tangent: bool = True) -> MaterialUpdate:
+    def update(self, F: np.ndarray, state: MaterialState, tangent: bool = True,
+               dt: float | None = None) -> MaterialUpdate:
         """Stress, consistent tangent and trial state at F from the committed ``state``.
+
+        With a ``relaxation_time`` η > 0 and a time increment ``dt`` (None: the
+        rate-independent update), plastic points follow the Duvaut–Lions law in its
+        backward-Euler form (Simo & Hughes, Computational Inelasticity, §2.7): with
+        r = dt/η, the elastic log strain, the stress and εᵥᵖ are
+        :math:`x = (x_{tr} + r\\, x_\\infty)/(1 + r)`, between the trial (x_tr, r = 0)
+        and the rate-independent return (x_∞, r → ∞); the tangent blends alike. The state
+        then lies outside the yield surface by an overstress that relaxes with time η.
 
         Pure: ``state`` is not modified. Points where the kinematics is inadmissible
         (det F <= 0, F_TT <= 0, non-finite) or the return mapping fails even with
@@ -105,13 +136,14 @@ class CrushableFoam:
         out = dict(P=np.empty((n, 5)), A=np.empty((n, 5, 5)) if tangent else None,
                    be=np.empty((n, 4)), eps=np.empty(n), tau=np.empty((n, 4)), rho=np.empty(n),
                    failed=np.zeros(n, bool), plastic=np.zeros(n, bool), local=np.zeros(n, bool))
+        r = self._relaxation_ratio(dt)
         for start in range(0, n, self.chunk):
             sl = slice(start, min(start + self.chunk, n))
             self._core(F[sl], state.F[sl], state.be[sl], state.eps_v_p[sl], tangent,
-                       {k: (v[sl] if v is not None else None) for k, v in out.items()})
+                       {k: (v[sl] if v is not None else None) for k, v in out.items()}, r)
         retry = np.flatnonzero(out["local"])
         if retry.size:
-            self._substep_fallback(F, state, retry, tangent, out)
+            self._substep_fallback(F, state, retry, tangent, out, r)
         failed = out["failed"]
         new_F = F.copy()
         if failed.any():  # failed points keep the committed state (finite by construction)
@@ -124,8 +156,14 @@ class CrushableFoam:
         new_state = MaterialState(new_F, out["be"], out["eps"], out["tau"], out["rho"])
         return MaterialUpdate(out["P"], out["A"], new_state, failed, out["plastic"])
 
+    def _relaxation_ratio(self, dt: float | None) -> float:
+        """r = dt / η of the Duvaut–Lions blend; inf for the rate-independent update."""
+        if dt is None or self.relaxation_time == 0.0:
+            return np.inf
+        return max(float(dt), 0.0) / self.relaxation_time
+
     # -- the computation on one block ----------------------------------------------------------
-    def _core(self, F, Fn, be_n, eps_n, tangent, out) -> None:
+    def _core(self, F, Fn, be_n, eps_n, tangent, out, r: float = np.inf) -> None:
         prm = self.params
         Fc = F.T.copy()            # component-first: contiguous rows
         F11, F12, F21, F22, F33 = Fc
@@ -201,6 +239,11 @@ class CrushableFoam:
                 p[idx_ok] = sol.p[ok]
                 ginv[idx_ok] = 1.0 / sol.g[ok]
                 eps_new[idx_ok] = sol.eps_v_p[ok]
+                if np.isfinite(r):  # Duvaut-Lions: (trial + r return) / (1 + r)
+                    ginv_inf = ginv[idx_ok]
+                    p[idx_ok] = (p_tr[idx_ok] + r * p[idx_ok]) / (1.0 + r)
+                    ginv[idx_ok] = (1.0 + r * ginv_inf) / (1.0 + r)
+                    eps_new[idx_ok] = (eps_n[idx_ok] + r * eps_new[idx_ok]) / (1.0 + r)
 
         # stress
         c2 = 2.0 * Gm * ginv
@@ -251,6 +294,8 @@ class CrushableFoam:
             k = idx[ok]
             a_e, b_v, b_e = np.zeros(n), np.zeros(n), np.zeros(n)
             cf = plastic_coefficients(prm, p_tr[k], q_tr[k], K[k], Gm[k], sol, ok)
+            if np.isfinite(r):
+                cf = _blend_coefficients(cf, r, K[k], ev[k], 1.0 / sol.g[ok], ginv[k])
             a_v[k], a_e[k], a_eta[k], b_v[k], b_e[k], b_eta[k] = cf
         fill_tangent(out["A"], res[3], (M11, M12, M21, M22), F33, (W11, W12, W21, W22),
                       (d11, d12, d22, d33), dd, (s11, s12, s22, s33), P, c2,
@@ -259,8 +304,9 @@ class CrushableFoam:
             out["A"][bad] = 0.0
 
     # -- substepping where the local solve fails -----------------------------------------------
-    def _substepped(self, F, state: MaterialState, m: int):
-        """Run the increment F_n -> F in m equal substeps of F (no tangent).
+    def _substepped(self, F, state: MaterialState, m: int, r: float = np.inf):
+        """Run the increment F_n -> F in m equal substeps of F (no tangent), each with
+        the relaxation ratio r / m.
 
         Returns the last update and a mask of the points that succeeded in every substep.
         """
@@ -268,22 +314,23 @@ class CrushableFoam:
         Fn = state.F
         ok = np.ones(F.shape[0], bool)
         for k in range(1, m + 1):
-            upd = self.update_nosub(Fn + (k / m) * (F - Fn), st)
+            upd = self.update_nosub(Fn + (k / m) * (F - Fn), st, r / m)
             ok &= ~upd.failed
             st = upd.state
         return upd, ok
 
-    def update_nosub(self, F, state: MaterialState) -> MaterialUpdate:
-        """One update without tangent and without substepping (used by the fallback)."""
+    def update_nosub(self, F, state: MaterialState, r: float = np.inf) -> MaterialUpdate:
+        """One update without tangent and without substepping (used by the fallback);
+        r is the Duvaut–Lions ratio dt / η (inf: rate-independent)."""
         n = F.shape[0]
         out = dict(P=np.empty((n, 5)), A=None, be=np.empty((n, 4)), eps=np.empty(n),
                    tau=np.empty((n, 4)), rho=np.empty(n), failed=np.zeros(n, bool),
                    plastic=np.zeros(n, bool), local=np.zeros(n, bool))
-        self._core(F, state.F, state.be, state.eps_v_p, False, out)
+        self._core(F, state.F, state.be, state.eps_v_p, False, out, r)
         st = MaterialState(F.copy(), out["be"], out["eps"], out["tau"], out["rho"])
         return MaterialUpdate(out["P"], None, st, out["failed"], out["plastic"])
 
-    def _substep_fallback(self, F, state, retry, tangent, out) -> None:
+    def _substep_fallback(self, F, state, retry, tangent, out, r: float = np.inf) -> None:
         """Retry failed local solves with m substeps of F (m from ``self.substeps``).
 
         The tangent at recovered points is the central difference of the substepped map
@@ -293,7 +340,7 @@ class CrushableFoam:
             if retry.size == 0:
                 return
             Fr, sr = F[retry], state.take(retry)
-            upd, ok = self._substepped(Fr, sr, m)
+            upd, ok = self._substepped(Fr, sr, m, r)
             if not ok.any():
                 continue
             good = retry[ok]
@@ -312,8 +359,8 @@ class CrushableFoam:
                     Fp, Fm = Fg.copy(), Fg.copy()
                     Fp[:, c] += h
                     Fm[:, c] -= h
-                    up, okp = self._substepped(Fp, sg, m)
-                    um, okm = self._substepped(Fm, sg, m)
+                    up, okp = self._substepped(Fp, sg, m, r)
+                    um, okm = self._substepped(Fm, sg, m, r)
                     both = okp & okm
                     A[both, :, c] = (up.P[both] - um.P[both]) / (2.0 * h[both, None])
                 out["A"][good] = A
