@@ -144,6 +144,31 @@ def test_indentation_default_stop_is_diagnosed_as_localization(tmp_path):
     assert float(m[2]) < 1.0  # the cells there are about 1.2 mm
 
 
+def test_coarse_indentation_at_the_default_k_t_runs_through_with_relaxation(tmp_path):
+    """With k_t = 0.10 EFG stops at t = 0.68 on the 10 mm mesh (see COARSE); with the
+    Duvaut-Lions regularization (relaxation_time 1e-4) both methods reach the end
+    (measured FEM 124.9 N in 41 steps, EFG 138.5 N in 58; about 20 s)."""
+    for method in ("fem", "efg"):
+        summary, curve = run("indentation", method, tmp_path / method,
+                             ["mesh.size=10", "material.relaxation_time=1e-4"])
+        check_finished(summary, curve)
+
+
+@pytest.mark.slow
+def test_cone_slice_default_k_t_agreement_with_relaxation(tmp_path):
+    """The cone slice at the default k_t = 0.10 on the default mesh with
+    relaxation_time 1e-4: both methods run the 80 mm and their final (= peak) forces
+    agree within 3 % (measured 1937.0 / 1962.7 N, +1.33 %; FEM 33 s, EFG 150 s)."""
+    forces = {}
+    for method in ("fem", "efg"):
+        summary, curve = run("cone_slice", method, tmp_path / method,
+                             ["material.relaxation_time=1e-4"])
+        check_finished(summary, curve)
+        forces[method] = (curve["force"][-1], curve["force"].max())
+    (f_fem, p_fem), (f_efg, p_efg) = forces["fem"], forces["efg"]
+    assert abs(f_efg / f_fem - 1) <= 0.03 and abs(p_efg / p_fem - 1) <= 0.03, forces
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("method", ["fem", "efg"])
 @pytest.mark.parametrize("name", ["cone_slice", "indentation"])
