@@ -126,10 +126,9 @@ def point_fields(solver) -> dict[str, np.ndarray]:
     ellipticity indicator of the last converged tangent
     (:func:`foamfe.material.localization.ellipticity`: <= 0 where it has lost
     ellipticity, i.e. where the model localizes)."""
-    from foamfe.material import ellipticity
     state = solver.state
     return {"q": state.q, "p": state.p, "eps_v_p": state.eps_v_p, "rho_rel": state.rho_rel,
-            "ellipticity": ellipticity(solver.committed_tangent())}
+            "ellipticity": solver.committed_ellipticity()}
 
 
 def node_fields(solver) -> dict[str, np.ndarray] | None:
@@ -253,8 +252,7 @@ def lost_ellipticity(solver) -> int:
     """Volume points whose last converged tangent has lost ellipticity (Rice's
     criterion, :func:`foamfe.material.localization.ellipticity` <= 0): where they are,
     the quasi-static problem is ill-posed and the answer depends on the mesh."""
-    from foamfe.material import ellipticity
-    return int(np.count_nonzero(ellipticity(solver.committed_tangent()) <= 0))
+    return int(np.count_nonzero(solver.committed_ellipticity() <= 0))
 
 
 def check_restart_case(out: Path, text: str) -> None:

@@ -145,6 +145,7 @@ class Solver:
         self.trial: MaterialState | None = None
         self.f_int = np.zeros(self.ndofs)
         self.tangent: np.ndarray | None = None  # material dP/dF of the last converged step
+        self._ellipticity: np.ndarray | None = None  # its indicator, once asked for
         self.history: list[StepRecord] = []
         self.viscous = self.viscous_work = 0.0
         # share of Problem.damping in use (see _adapt_stabilization)
@@ -266,7 +267,7 @@ class Solver:
         clause for the stop reason ("" when none has or the stop names no place)."""
         if where is None:
             return ""
-        lost = ellipticity(self.committed_tangent()) <= 0
+        lost = self.committed_ellipticity() <= 0
         if not lost.any():
             return ""
         d = np.hypot(*(self.problem.disc.volume.X[lost] - where).T).min()
@@ -402,7 +403,7 @@ class Solver:
         self.dt_last = dt
         self.u = u
         self.state = upd.state
-        self.tangent = upd.A
+        self.tangent, self._ellipticity = upd.A, None
         self.f_int = f_int
         for term in self.problem.terms:
             term.commit()
@@ -483,6 +484,13 @@ class Solver:
             self.tangent = self.problem.material.update(F, self.state, tangent=True).A
         return self.tangent
 
+    def committed_ellipticity(self) -> np.ndarray:
+        """(n,) :func:`foamfe.material.localization.ellipticity` of
+        :meth:`committed_tangent` (computed once per converged step)."""
+        if self._ellipticity is None:
+            self._ellipticity = ellipticity(self.committed_tangent())
+        return self._ellipticity
+
     # --- restart --------------------------------------------------------------------
     def checkpoint(self) -> dict:
         """Everything needed to resume from the last converged step."""
@@ -506,7 +514,7 @@ class Solver:
         self.viscous_work = float(data.get("viscous_work", 0.0))
         self.damping_scale = float(data.get("damping_scale", self.damping_scale))
         self.state = MaterialState(**{k: np.array(data[f"state.{k}"]) for k in vars(self.state)})
-        self.tangent = None
+        self.tangent = self._ellipticity = None
         for term in self.problem.terms:
             prefix = f"{term.name}."
             part = {k[len(prefix):]: np.array(v) for k, v in data.items() if k.startswith(prefix)}
