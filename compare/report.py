@@ -78,6 +78,20 @@ def flatten_case(data: dict, prefix: str = "") -> list[tuple[str, str]]:
     return rows
 
 
+def regularization(case_data: dict) -> list[str]:
+    """What in a parsed case.toml departs from the rate-independent quasi-static model:
+    Duvaut-Lions viscoplasticity and pseudo-viscous stabilization, one phrase each."""
+    out = []
+    eta = case_data.get("material", {}).get("relaxation_time", 0.0)
+    zeta = case_data.get("solver", {}).get("stabilization", 0.0)
+    if eta:
+        out.append(f"Duvaut–Lions viscoplasticity, relaxation time η = {fmt(eta)} "
+                   "(material.relaxation_time)")
+    if zeta:
+        out.append(f"pseudo-viscous stabilization ζ = {fmt(zeta)} (solver.stabilization)")
+    return out
+
+
 # ---------------------------------------------------------------- content
 
 def report_blocks(out: Path, metrics: dict, case_data: dict | None) -> list[tuple]:
@@ -89,6 +103,10 @@ def report_blocks(out: Path, metrics: dict, case_data: dict | None) -> list[tupl
     desc = (case_data or {}).get("case", {}).get("description", "")
     if desc:
         b.append(("p", desc))
+    regularized = regularization(case_data or {})
+    if regularized:
+        b.append(("p", "**Regularized model**: " + "; ".join(regularized) + ". This changes "
+                       "the answer; measure its bias by lowering the value (README)."))
     methods = metrics.get("methods", {})
     if not methods:
         b.append(("p", "No results of any method were found in this directory."))

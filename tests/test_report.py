@@ -358,3 +358,15 @@ def test_renderers_escape_and_agree():
     assert "# A <b> & c" in md and "a\\|b" in md and "![cap](figures/x.png)" in md
     assert "A &lt;b&gt; &amp; c" in page and "<strong>bold</strong>" in page
     assert "&lt;x&gt;" in page and '<img src="figures/x.png"' in page
+
+
+def test_report_flags_a_regularized_model():
+    from compare.report import regularization, report_blocks
+
+    assert regularization({"material": {"relaxation_time": 0.0},
+                           "solver": {"stabilization": 0.0}}) == []
+    data = {"material": {"relaxation_time": 1e-4}, "solver": {"stabilization": 0.05}}
+    phrases = regularization(data)
+    assert len(phrases) == 2 and "η = 0.0001" in phrases[0] and "ζ = 0.05" in phrases[1]
+    blocks = report_blocks(Path("."), {"case": "x", "methods": {}}, data)
+    assert any(b[0] == "p" and b[1].startswith("**Regularized model**") for b in blocks)
