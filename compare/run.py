@@ -234,7 +234,6 @@ def run_method(case, method: str, mesh, out: Path, quiet: bool = False,
                            lost_ellipticity_points=lost_ellipticity(solver))
             if status != "finished":
                 writer.save_checkpoint({**committed, "wall_time": summary["wall_time"]})
-                solver.rollback()  # an interruption can leave a trial in the terms
                 snaps = writer.snapshots()
                 if case.output.fields and solver.step and (not snaps or snaps[-1][0] < solver.t):
                     # the last converged state, where the run stopped, as a snapshot too

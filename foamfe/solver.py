@@ -445,6 +445,9 @@ class Solver:
                          self.step + 1, t_new, dt, err)
                 self.dt = dt * s.cutback
                 continue
+            except BaseException:  # an interruption: the terms stay at the last converged step
+                self.rollback()
+                raise
             failures = 0
             self._commit(u, upd, f_int, dt)
             self.t = t_new
@@ -468,9 +471,9 @@ class Solver:
         return "finished", "reached t = 1"
 
     def rollback(self) -> None:
-        """Return the boundary terms to the last converged step (after a failed or an
-        interrupted one; u, the material state and the tangent are only replaced on
-        commit)."""
+        """Return the boundary terms to the last converged step (:meth:`run` does after
+        a failed or an interrupted step; u, the material state and the tangent are only
+        replaced on commit)."""
         for term in self.problem.terms:
             term.rollback()
 

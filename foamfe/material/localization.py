@@ -50,12 +50,6 @@ def acoustic_quartic(A: np.ndarray) -> np.ndarray:
     return product(quadratic(0, 0), quadratic(1, 1)) - product(quadratic(0, 1), quadratic(1, 0))
 
 
-def _form_basis(theta: np.ndarray) -> np.ndarray:
-    """(5, len(theta)) monomials cos^(4-j) sin^j of the quartic form."""
-    c, s = np.cos(theta), np.sin(theta)
-    return np.stack([c ** (4 - j) * s ** j for j in range(5)])
-
-
 def ellipticity(A: np.ndarray, angles: int = 36) -> np.ndarray:
     """Normalized ellipticity indicator at every point.
 
@@ -77,16 +71,14 @@ def ellipticity(A: np.ndarray, angles: int = 36) -> np.ndarray:
     (n,) e (1 where det Q vanishes for every N, i.e. A = 0).
     """
     step = np.pi / angles
-    a = acoustic_quartic(A)
-    d = a @ _form_basis(np.arange(angles) * step)                # (n, angles)
+    a0, a1, a2, a3, a4 = acoustic_quartic(A).T.copy()
 
-    a0, a1, a2, a3, a4 = a.T.copy()
-
-    def value(theta):  # the quartic at one θ per point, nested in sin θ
+    def value(theta):  # the quartic at θ (one per point, or a column for all), nested in sin θ
         c, s = np.cos(theta), np.sin(theta)
         c2 = c * c
         return a0 * c2 * c2 + s * (a1 * c2 * c + s * (a2 * c2 + s * (a3 * c + s * a4)))
 
+    d = value(np.arange(angles)[:, None] * step).T               # (n, angles)
     theta, h = d.argmin(axis=1) * step, step
     low = d.min(axis=1)
     for _ in range(2):
