@@ -97,6 +97,7 @@ PLANS = {
 #: FEM's DOFs; quadratic s = 1.0 is refused (3 of 6 neighbours at some points)
 LEVERS = {"quadratic s=1.5 (default)": [],
           "quadratic s=1.5, tangent_every=3": ["solver.tangent_every=3"],
+          "quadratic s=1.5, krylov_reuse=6": ["solver.krylov_reuse=6"],
           "quadratic s=1.25": ["efg.support_factor=1.25"],
           "linear s=1.5": ["efg.basis=linear"],
           "linear s=1.0": ["efg.basis=linear", "efg.support_factor=1.0"]}

@@ -90,7 +90,8 @@ class NeoHooke:
         g = np.column_stack([d / det2, -c / det2, -b / det2, a / det2, 1.0 / t])
         return g, det2 * t
 
-    def update(self, F: np.ndarray, state: MaterialState, tangent: bool = True) -> MaterialUpdate:
+    def update(self, F: np.ndarray, state: MaterialState, tangent: bool = True,
+               dt: float | None = None) -> MaterialUpdate:
         """P, A = dP/dF and the (trivial) new state at F; no history."""
         F = np.asarray(F, dtype=float)
         n = len(F)

@@ -60,8 +60,10 @@ def iteration_split(dofs: int, method: str, repeat: int = 3, t: float = 0.05,
     linear, linear_solver.
     """
     nr, nz = cylinder_divisions(dofs)
+    # krylov_reuse 0: every timed solve is a factorization (the floor of an iteration)
     case = load("uniaxial_compression", [f"mesh.divisions=[{nr}, {nz}]",
-                                         f"solver.linear_solver=\"{linear_solver}\""])
+                                         f"solver.linear_solver=\"{linear_solver}\"",
+                                         "solver.krylov_reuse=0"])
     solver, setup = build_solver(case, method)
     H = case.geometry.height
     d = float(np.linalg.norm(case.obstacle[0].displacement)) * t

@@ -214,7 +214,7 @@ def run_method(case, method: str, mesh, out: Path, quiet: bool = False,
                 if every and rec.step % every == 0:
                     writer.save_checkpoint({**committed, "wall_time": wall})
                 summary.update(steps=rec.step, newton_iterations=solver.total_iterations,
-                               wall_time=wall)
+                               wall_time=wall, **solver.linear.stats)
             if bar is not None:
                 bar.update(rec.t - bar.n)
 

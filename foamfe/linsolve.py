@@ -1,5 +1,6 @@
 """Sparse LU for the non-symmetric tangent (never Cholesky or CG: the flow rule is
-non-associated and friction is non-symmetric)."""
+non-associated and friction is non-symmetric), optionally reused as the preconditioner
+of a Krylov iteration across Newton's tangents (see :class:`LinearSolver`)."""
 
 from __future__ import annotations
 
@@ -101,9 +102,23 @@ class LinearSolver:
 
     SuperLU uses the MMD ordering on the pattern of K + K^T, which suits the
     structurally symmetric matrices of finite elements.
+
+    ``krylov_reuse`` k > 0 keeps the LU factors of an earlier K as the preconditioner of
+    a Krylov iteration on the new K of the same pattern (pardiso's CGS; with SuperLU,
+    GMRES), stopped at :math:`|K x - b| \\le` :attr:`KRYLOV_TOL` :math:`|b|`.
+    Successive Newton tangents differ little, so a few iterations replace a
+    factorization; K is factorized anew when the previous solve needed more than k
+    iterations or the iteration did not reach the tolerance (the result is checked,
+    :math:`|K x - b|`, whatever the method). The converged answer is the same, but the
+    iterates differ at the 1e-4 level, so runs with and without it, or restarted from a
+    checkpoint (fresh factors), agree to the Newton tolerance, not to round-off.
     """
 
-    def __init__(self, kind: str = "auto"):
+    #: relative residual of the Krylov solves: an inexact Newton step with
+    #: |K du + R| <= 1e-4 |R| changes Newton's contraction by at most that factor
+    KRYLOV_TOL = 1e-4
+
+    def __init__(self, kind: str = "auto", krylov_reuse: int = 0):
         if kind not in ("auto", "superlu", "pardiso"):
             raise ValueError(f"linear_solver must be auto, superlu or pardiso, not {kind!r}")
         if kind == "pardiso" and not pardiso_available():
@@ -113,10 +128,23 @@ class LinearSolver:
         self._pardiso = None
         self._pattern: tuple[np.ndarray, np.ndarray] | None = None
         self._factored = None  # the last factorized K (pardiso) or its SuperLU factors
+        if krylov_reuse < 0:
+            raise ValueError(f"krylov_reuse must be >= 0, not {krylov_reuse}")
+        self.krylov_reuse = krylov_reuse
+        self._krylov_iterations = 0   # of the last Krylov solve (0: it factorized)
+        #: counts of the solves so far: factorizations and Krylov solves with their
+        #: iterations (reported by the run and the benchmark)
+        self.stats = {"factorizations": 0, "krylov_solves": 0, "krylov_iterations": 0}
 
     def solve(self, K: sp.csr_matrix, b: np.ndarray) -> np.ndarray:
         """x with K x = b; raises ``np.linalg.LinAlgError`` if K is singular."""
+        if self._may_reuse(K):
+            x = self._krylov(K, b)
+            if x is not None:
+                return x
         self._factored = None
+        self._krylov_iterations = 0
+        self.stats["factorizations"] += 1
         if self.kind == "pardiso":
             K = K.tocsr()
             x = self._solve_pardiso(K, b)
@@ -129,6 +157,67 @@ class LinearSolver:
             x = lu.solve(b)
             self._factored = lu
         return self._finite(x)
+
+    def _may_reuse(self, K: sp.csr_matrix) -> bool:
+        """Krylov reuse is on, factors exist for K's pattern, and the last solve was a
+        factorization or needed at most ``krylov_reuse`` iterations."""
+        if not self.krylov_reuse or self._factored is None \
+                or self._krylov_iterations > self.krylov_reuse:
+            return False
+        if self.kind == "superlu":
+            return self._factored.shape == K.shape
+        return self._pattern is not None and np.array_equal(self._pattern[0], K.indptr) \
+            and np.array_equal(self._pattern[1], K.indices)
+
+    def _krylov(self, K: sp.csr_matrix, b: np.ndarray) -> np.ndarray | None:
+        """x from the Krylov iteration preconditioned by the kept factors, or None when
+        it does not reach :attr:`KRYLOV_TOL` (the caller factorizes).
+
+        Pardiso runs CGS itself (iparm(4) = 10 L + 1 for a tolerance 1e-L; measured
+        here, its iteration costs a tenth of a factorization on EFG tangents, against a
+        third for GMRES driven from Python with pardiso's substitutions); with SuperLU,
+        GMRES of at most ``krylov_reuse`` + 1 iterations.
+        """
+        bn = np.linalg.norm(b)
+        if bn == 0.0:
+            return np.zeros_like(b)
+        if self.kind == "pardiso":
+            from pypardiso.pardiso_wrapper import PyPardisoError
+
+            ps = self._pardiso
+            ps.set_iparm(4, 10 * round(-np.log10(self.KRYLOV_TOL)) + 1)
+            try:
+                ps._check_A(K)
+                ps.set_phase(23)
+                x = ps._call_pardiso(K, ps._check_b(K, b))
+            except PyPardisoError:  # (seen: error -4 on an EFG Hertz tangent)
+                x = np.full_like(b, np.nan)
+            finally:
+                ps.set_iparm(4, 0)
+            iterations = int(ps.get_iparm(20))  # > 0: CGS iterations; < 0: CGS failed
+            self._factored = K
+        else:
+            count = [0]
+
+            def counted(_):
+                count[0] += 1
+            M = spla.LinearOperator(K.shape, self._factored.solve, dtype=float)
+            x, _ = spla.gmres(K, b, M=M, rtol=self.KRYLOV_TOL, atol=0.0,
+                              restart=self.krylov_reuse + 1, maxiter=1, callback=counted,
+                              callback_type="pr_norm")
+            iterations = count[0]
+        ok = np.all(np.isfinite(x)) and np.linalg.norm(K @ x - b) <= 2 * self.KRYLOV_TOL * bn
+        if not ok:
+            self._krylov_iterations = self.krylov_reuse + 1
+            return None
+        if iterations < 0:  # pardiso factorized K after all: fresh factors
+            self._krylov_iterations = 0
+            self.stats["factorizations"] += 1
+            return x
+        self._krylov_iterations = max(iterations, 1)
+        self.stats["krylov_solves"] += 1
+        self.stats["krylov_iterations"] += iterations
+        return x
 
     def resolve(self, b: np.ndarray) -> np.ndarray:
         """x with K x = b for the K of the last :meth:`solve`, reusing its factors

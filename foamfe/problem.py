@@ -23,7 +23,7 @@ def solver_settings(case) -> SolverSettings:
                           line_search=so.line_search, linear_solver=so.linear_solver,
                           max_augmentations=co.max_augmentations,
                           stabilization_adaptive=so.stabilization_adaptive,
-                          tangent_every=so.tangent_every)
+                          tangent_every=so.tangent_every, krylov_reuse=so.krylov_reuse)
 
 
 def body_size(disc: Discretization) -> float:

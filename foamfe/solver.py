@@ -46,6 +46,7 @@ class SolverSettings:
     max_augmentations: int = 20
     stabilization_adaptive: bool = True  # Problem.damping only after repeated failures
     tangent_every: int = 1      # new tangent every k Newton iterations (1: full Newton)
+    krylov_reuse: int = 0       # LU factors kept as a Krylov preconditioner (0: off)
 
 
 class StepFailed(Exception):
@@ -129,7 +130,7 @@ class Solver:
         ops = {"volume": self.volume}
         ops.update({term.name: term.operator for term in problem.terms})
         self.assembly = Assembly(self.ndofs, ops)
-        self.linear = LinearSolver(settings.linear_solver)
+        self.linear = LinearSolver(settings.linear_solver, settings.krylov_reuse)
         free = np.ones(self.ndofs, dtype=bool)
         free[problem.fixed_dofs] = False
         self.free = np.flatnonzero(free)

@@ -143,3 +143,39 @@ def test_resolve_reuses_the_last_factors(kind):
     b = rng.standard_normal(120)
     x = solver.resolve(b)
     assert np.linalg.norm(A @ x - b) <= 1e-10 * np.linalg.norm(b)
+
+
+@pytest.mark.parametrize("kind", KINDS)
+def test_krylov_reuse_solves_nearby_matrices_without_factorizing(kind):
+    """With krylov_reuse, matrices of the same pattern that differ a little from the
+    factorized one are solved to KRYLOV_TOL by the preconditioned Krylov iteration (no
+    new factorization); a matrix far from it is factorized anew; off (0), every solve
+    factorizes."""
+    rng = np.random.default_rng(7)
+    K = _stencil_matrix(30, 1.5)
+    solver = LinearSolver(kind, krylov_reuse=8)
+    b = rng.standard_normal(K.shape[0])
+    solver.solve(K, b)
+    tol = solver.KRYLOV_TOL * np.linalg.norm(b)
+    for _ in range(3):
+        near = K.copy()
+        near.data = K.data * (1.0 + 1e-3 * rng.standard_normal(K.nnz))
+        assert np.linalg.norm(near @ solver.solve(near, b) - b) <= 2 * tol
+    assert solver.stats["factorizations"] == 1
+    assert solver.stats["krylov_solves"] == 3 and solver.stats["krylov_iterations"] >= 3
+    far = K.copy()
+    far.data = K.data * rng.uniform(0.2, 5.0, K.nnz)  # no longer close to K's factors
+    far = (far + sp.diags(np.abs(far).sum(axis=1).A1)).tocsr()
+    far.sort_indices()
+    x = solver.solve(far, b)
+    assert np.linalg.norm(far @ x - b) <= 2 * tol
+    assert solver.stats["factorizations"] + solver.stats["krylov_solves"] == 5
+    off = LinearSolver(kind)
+    for _ in range(2):
+        off.solve(K, b)
+    assert off.stats == {"factorizations": 2, "krylov_solves": 0, "krylov_iterations": 0}
+
+
+def test_krylov_reuse_must_not_be_negative():
+    with pytest.raises(ValueError, match="krylov_reuse must be >= 0"):
+        LinearSolver("superlu", krylov_reuse=-1)

@@ -24,9 +24,9 @@ def _run(tangent_every: int):
     for name in calls:
         original = getattr(solver.linear, name)
 
-        def counted(*args, _name=name, _original=original):
+        def counted(*args, _name=name, _original=original, **kwargs):
             calls[_name] += 1
-            return _original(*args)
+            return _original(*args, **kwargs)
         setattr(solver.linear, name, counted)
     status, reason = solver.run()
     assert status == "finished", reason
@@ -41,3 +41,24 @@ def test_modified_newton_reaches_the_same_answer_with_fewer_factorizations():
     assert full_calls["resolve"] == 0
     assert calls["resolve"] > 0 and calls["solve"] < full_calls["solve"]
     assert modified == pytest.approx(full, rel=1e-7)
+
+
+def test_krylov_reuse_reaches_the_same_answer_with_fewer_factorizations():
+    """Krylov solves preconditioned by kept factors replace most factorizations; every
+    step still converges to |R|/ref <= 1e-9, so the forces agree to 1e-7."""
+    def run(reuse: int):
+        case = load_case(CASE, overrides=["contact.tol_gap=1e-7", "loading.adaptive=false",
+                                          "loading.steps=40", "solver.tol=1e-9",
+                                          f"solver.krylov_reuse={reuse}"])
+        solver = Solver(build_problem(case, fem_discretization(build_mesh(case)),
+                                      build_material(case)), solver_settings(case))
+        status, reason = solver.run()
+        assert status == "finished", reason
+        return [r.force for r in solver.history], solver.linear.stats
+
+    full, full_stats = run(0)
+    reused, stats = run(6)
+    assert full_stats["krylov_solves"] == 0
+    assert stats["krylov_solves"] > 0
+    assert stats["factorizations"] < full_stats["factorizations"] / 2
+    assert reused == pytest.approx(full, rel=1e-7)

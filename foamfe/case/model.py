@@ -322,6 +322,10 @@ SOLVER_KEYS = {
     "tangent_every": Key(Integer(ge=1), 1, "assemble and factorize a new tangent every k "
                          "Newton iterations, reusing the factors in between while they halve "
                          "the residual (modified Newton; 1: full Newton)"),
+    "krylov_reuse": Key(Integer(ge=0), 0, "keep the LU factors as the preconditioner of a "
+                        "Krylov solve (pardiso's CGS, else GMRES) of later tangents, "
+                        "factorizing anew after a solve that needed more than this many "
+                        "iterations (0: factorize every tangent)"),
     "stabilization_adaptive": Key(Boolean(), True, "apply the stabilization only after "
                                   "three failed attempts of a step, halving it after each "
                                   "easy step"),
@@ -339,6 +343,7 @@ class Solver:
     stabilization: float = 0.0
     stabilization_adaptive: bool = True
     tangent_every: int = 1
+    krylov_reuse: int = 0
 
 
 CONTACT_KEYS = {
