@@ -210,7 +210,8 @@ class LinearSolver:
         if not ok:
             self._krylov_iterations = self.krylov_reuse + 1
             return None
-        if iterations < 0:  # pardiso factorized K after all: fresh factors
+        if iterations < 0:  # CGS failed and MKL factorized K (its preconditioner is the
+            # LU "of the first step or the last step with a failure"): fresh factors
             self._krylov_iterations = 0
             self.stats["factorizations"] += 1
             return x
