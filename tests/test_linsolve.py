@@ -149,7 +149,7 @@ def test_resolve_reuses_the_last_factors(kind):
 def test_krylov_reuse_solves_nearby_matrices_without_factorizing(kind):
     """With krylov_reuse, matrices of the same pattern that differ a little from the
     factorized one are solved to KRYLOV_TOL by the preconditioned Krylov iteration (no
-    new factorization); a matrix far from it is factorized anew; off (0), every solve
+    new factorization); a matrix far from it gets new factors; off (0), every solve
     factorizes."""
     rng = np.random.default_rng(7)
     K = _stencil_matrix(30, 1.5)
@@ -167,9 +167,12 @@ def test_krylov_reuse_solves_nearby_matrices_without_factorizing(kind):
     far.data = K.data * rng.uniform(0.2, 5.0, K.nnz)  # no longer close to K's factors
     far = (far + sp.diags(np.abs(far).sum(axis=1).A1)).tocsr()
     far.sort_indices()
-    x = solver.solve(far, b)
-    assert np.linalg.norm(far @ x - b) <= 2 * tol
-    assert solver.stats["factorizations"] + solver.stats["krylov_solves"] == 5
+    for _ in range(2):
+        x = solver.solve(far, b)
+        assert np.linalg.norm(far @ x - b) <= 2 * tol
+    # far gets factors of its own: at once (GMRES is capped at k + 1 iterations) or on
+    # the solve after pardiso's CGS needed more than k
+    assert solver.stats["factorizations"] == 2
     off = LinearSolver(kind)
     for _ in range(2):
         off.solve(K, b)
