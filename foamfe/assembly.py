@@ -18,6 +18,7 @@ import functools
 import numpy as np
 import scipy.sparse as sp
 
+from .kernels import compiled_module
 from .points import PointSet
 
 _IDENTITY_F = np.array([1.0, 0.0, 0.0, 1.0, 1.0])  # (RR, RZ, ZR, ZZ, TT)
@@ -207,10 +208,17 @@ class PointOperator:
         out = np.empty((2, 2, ng, k, k)) if out is None else out
         return self._blocks(wC, trial, test, out)
 
+    @functools.cached_property
+    def _compiled(self):
+        """:mod:`foamfe.assembly_kernel`, or None (numpy; see :mod:`foamfe.kernels`)."""
+        return compiled_module("foamfe.assembly_kernel")
+
     def local_matrix(self, C: np.ndarray, groups: np.ndarray | None = None) -> np.ndarray:
         """(ngroups, 2k, 2k) group sums of w D^T C D for point matrices C (n, c, c),
         local DOFs interleaved as in ``dofs`` (one product over all rows: cheaper than
         :meth:`local_blocks` for short rows such as the FEM's k = 6)."""
+        if self._compiled is not None:
+            return self._compiled.local_matrix(self, C, groups)
         p = self._points(groups)
         D = self.D[p]
         n, c, m = D.shape
@@ -357,13 +365,18 @@ class Assembly:
         S = self._scatter_matrix(key) if groups is None else None
         if groups is not None:
             target = target.reshape(len(self.operators[key[0]].dofs), -1)[groups].ravel()
+        compiled = self.operators[key[0]]._compiled
+        if compiled is not None and not blocks:
+            compiled.scatter_add(values.reshape(-1), target, data)
+            return
         for acc, v in zip(pairs if blocks else [data], values.reshape(4 if blocks else 1, -1)):
             acc += S @ v if S is not None else np.bincount(target, v, size)
 
     def matrix(self, contributions: dict[str, np.ndarray]) -> sp.csr_matrix:
         """Global CSR matrix :math:`\\sum_p w_p D_p^T C_p D_p` in the fixed pattern."""
         data = np.zeros(self.nnz)
-        pairs = np.zeros((4, self.nnz // 4))
+        pairs = np.zeros((4, self.nnz // 4)) if any(self._blocks[k] for k in contributions) \
+            else None
         for name, C in contributions.items():
             op, blocks = self.operators[name], self._blocks[name]
             groups = op.active_groups(C)
@@ -377,7 +390,7 @@ class Assembly:
                 for i in range(len(op.width_classes)):
                     out = op.local_blocks(C, out=self._buffer((name, i)), width_class=i)
                     self._add(data, pairs, (name, i), out)
-        if any(self._blocks[name] for name in contributions):
+        if pairs is not None:
             for p, v in zip(self._pair_pos, pairs):
                 data[p] += v
         return sp.csr_matrix((data, self.indices, self.indptr), shape=(self.ndofs,) * 2)

@@ -50,13 +50,19 @@ def _reference(ndofs: int, ops: dict, C: dict) -> sp.csr_matrix:
 
 
 @pytest.fixture(params=[(1, 2**24, 8), (1, 2**24, 2), (1, 0, 8), (10**6, 2**24, 8),
-                        (10**6, 0, 8)],
+                        (10**6, 0, 8), (10**6, 2**24, 8, "compiled")],
                 ids=["blocks-sparse", "blocks-sparse-narrow-classes", "blocks-bincount",
-                     "interleaved-sparse", "interleaved-bincount"])
+                     "interleaved-sparse", "interleaved-bincount", "interleaved-compiled"])
 def paths(request, monkeypatch):
     """Both local layouts (direction blocks / interleaved), both scatters (a sparse
-    product, or bincount for maps too large to keep as a matrix) and, for blocks, wide
-    and narrow row-width classes (padded rows then fall into up to 5 classes)."""
+    product, or bincount for maps too large to keep as a matrix), for blocks wide and
+    narrow row-width classes (padded rows then fall into up to 5 classes), and the
+    interleaved layout's compiled kernel (:mod:`foamfe.assembly_kernel`)."""
+    if request.param[3:] == ("compiled",):
+        pytest.importorskip("numba")
+        monkeypatch.delenv("FOAMFE_KERNELS", raising=False)
+    else:
+        monkeypatch.setenv("FOAMFE_KERNELS", "numpy")
     monkeypatch.setattr(Assembly, "BLOCKS_MIN_ROW", request.param[0])
     monkeypatch.setattr(Assembly, "SPARSE_SCATTER_MAX", request.param[1])
     monkeypatch.setattr(PointOperator, "WIDTH_STEP", request.param[2])

@@ -22,10 +22,12 @@ local equations (elastic: a_v = K, a_eta = K eps_v, b_eta = 1, the others 0).
 
 from __future__ import annotations
 
+import functools
 import logging
 
 import numpy as np
 
+from ..kernels import compiled_module
 from .base import MaterialState, MaterialUpdate
 from .hardening import Hardening, analytic_hardening
 from .parameters import FoamParameters
@@ -137,10 +139,14 @@ class CrushableFoam:
                    be=np.empty((n, 4)), eps=np.empty(n), tau=np.empty((n, 4)), rho=np.empty(n),
                    failed=np.zeros(n, bool), plastic=np.zeros(n, bool), local=np.zeros(n, bool))
         r = self._relaxation_ratio(dt)
-        for start in range(0, n, self.chunk):
-            sl = slice(start, min(start + self.chunk, n))
-            self._core(F[sl], state.F[sl], state.be[sl], state.eps_v_p[sl], tangent,
-                       {k: (v[sl] if v is not None else None) for k, v in out.items()}, r)
+        if self._kernel is not None:
+            compiled, consts = self._kernel
+            compiled(F, state.F, state.be, state.eps_v_p, tangent, *consts, r, out)
+        else:
+            for start in range(0, n, self.chunk):
+                sl = slice(start, min(start + self.chunk, n))
+                self._core(F[sl], state.F[sl], state.be[sl], state.eps_v_p[sl], tangent,
+                           {k: (v[sl] if v is not None else None) for k, v in out.items()}, r)
         retry = np.flatnonzero(out["local"])
         if retry.size:
             self._substep_fallback(F, state, retry, tangent, out, r)
@@ -155,6 +161,17 @@ class CrushableFoam:
             log.debug("material update: %d of %d points failed", int(failed.sum()), n)
         new_state = MaterialState(new_F, out["be"], out["eps"], out["tau"], out["rho"])
         return MaterialUpdate(out["P"], out["A"], new_state, failed, out["plastic"])
+
+    @functools.cached_property
+    def _kernel(self):
+        """(update function, constants) of the compiled kernel (:mod:`.kernel`), or None
+        when the numpy implementation runs (no numba, FOAMFE_KERNELS=numpy, table
+        hardening)."""
+        kernel = compiled_module("foamfe.material.kernel")
+        if kernel is None:
+            return None
+        consts = kernel.constants(self)
+        return None if consts is None else (kernel.update, consts)
 
     def _relaxation_ratio(self, dt: float | None) -> float:
         """r = dt / η of the Duvaut–Lions blend; inf for the rate-independent update."""

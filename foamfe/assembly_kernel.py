@@ -1,0 +1,59 @@
+"""Compiled (numba, optional) local matrices of short rows and their scatter.
+
+:meth:`foamfe.assembly.PointOperator.local_matrix` and the scatter of
+:meth:`foamfe.assembly.Assembly.matrix` for the FEM's rows (k = 6 nodes): the same sums
+:math:`K_g = \\sum_{p \\in g} w_p D_{test,p}^T C_p D_p`, one group at a time over numba's
+threads, skipping the zero entries of D (each row of the F operator acts on one
+displacement direction only), then added into the CSR data in one serial pass (groups
+share nodes, so that pass cannot be split without write conflicts). Switched by
+:mod:`foamfe.kernels`; importing this module imports numba.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit, prange
+
+
+@njit(cache=True, nogil=True, parallel=True)
+def local_matrices(D, Dt, w, C, group, groups, out):
+    """out[i] = sum over the points p of group groups[i] of w_p Dt_p^T C_p D_p, (m, m)."""
+    c, m = D.shape[1], D.shape[2]
+    for gi in prange(len(groups)):
+        g = groups[gi]
+        X = np.empty((c, m))
+        K = out[gi]
+        K[:, :] = 0.0
+        for p in range(g * group, (g + 1) * group):
+            for a in range(c):
+                for s in range(m):
+                    X[a, s] = 0.0
+                for b in range(c):
+                    cab = w[p] * C[p, a, b]
+                    if cab != 0.0:
+                        for s in range(m):
+                            X[a, s] += cab * D[p, b, s]
+            for a in range(c):
+                for r in range(m):
+                    t = Dt[p, a, r]
+                    if t != 0.0:
+                        for s in range(m):
+                            K[r, s] += t * X[a, s]
+
+
+@njit(cache=True, nogil=True)
+def scatter_add(values, target, data):
+    """data[target[i]] += values[i] (flat arrays; repeated targets add up)."""
+    for i in range(values.shape[0]):
+        data[target[i]] += values[i]
+
+
+def local_matrix(op, C: np.ndarray, groups: np.ndarray | None) -> np.ndarray:
+    """:meth:`PointOperator.local_matrix` computed by :func:`local_matrices`."""
+    G = len(op.dofs)
+    groups = np.arange(G) if groups is None else np.asarray(groups, dtype=np.int64)
+    m = op.D.shape[2]
+    out = np.empty((len(groups), m, m))
+    local_matrices(op.D, op.D_test, op.points.weight, np.ascontiguousarray(C), op.group, groups,
+                   out)
+    return out

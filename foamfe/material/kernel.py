@@ -1,0 +1,396 @@
+"""Compiled point kernel of :meth:`CrushableFoam.update` (numba, optional).
+
+The same equations as :mod:`foamfe.material.foam`, :mod:`.returnmap`, :mod:`.tangent`
+and :mod:`.tensors`, written for one point at a time and compiled, so that the update
+is not bound by numpy's temporaries: the trial state, the scalar local Newton solve of
+the exponential-map return, the Duvaut–Lions blend and the consistent tangent. The
+numpy implementation stays the reference (tests compare the two to round-off) and the
+fallback (:mod:`foamfe.kernels`): without numba, with ``FOAMFE_KERNELS=numpy``, for table
+hardening laws and for the substepping of failed points. Importing this module imports
+numba (about 0.5 s): :mod:`.foam` does so on first use.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit, prange
+
+from .hardening import AnalyticHardening, _conversion_constants
+
+_SQRT6 = math.sqrt(6.0)
+
+
+def constants(material) -> tuple[np.ndarray, np.ndarray] | None:
+    """(model constants, hardening constants) for the kernel, or None where it does not
+    apply (hardening other than the analytic law)."""
+    prm = material.params
+    hard = material.hardening
+    if type(hard) is not AnalyticHardening:
+        return None
+    model = np.array([prm.rho_rel, prm.c * prm.E_matrix, prm.gamma, prm.nu, prm.alpha,
+                      prm.beta ** 2, prm.p_t, prm.p_c0, material.yield_tol,
+                      material.max_iter, float(material.elastic_only), prm.beta])
+    a, b, pt = _conversion_constants(prm)
+    law = np.array([prm.sigma_c0, hard.h, hard.s_d, hard.eps_d, hard._inv_vol,
+                    hard._sigma_min, hard.p_c_min, a, b, pt])
+    return model, law
+
+
+def update(F, Fn, be_n, eps_n, tangent: bool, model, law, r: float, out: dict) -> None:
+    """Fill ``out`` (the arrays of :meth:`CrushableFoam.update`) at every point."""
+    A = out["A"] if tangent else np.empty((1, 5, 5))
+    _kernel(np.ascontiguousarray(F), np.ascontiguousarray(Fn), np.ascontiguousarray(be_n),
+            np.ascontiguousarray(eps_n), tangent, model, law, float(r), out["P"], A, out["be"],
+            out["eps"], out["tau"], out["rho"], out["failed"], out["plastic"], out["local"])
+
+
+# numba caches the compiled functions on disk (__pycache__): the first run pays ~6 s
+_jit = njit(cache=True, nogil=True)
+
+
+@_jit
+def hardening(e, law):
+    """p_c(eps_v_p) and its slope, clamped at p_c_min (AnalyticHardening)."""
+    s0, h, s_d, eps_d, inv_vol = law[0], law[1], law[2], law[3], law[4]
+    s_min, pc_min, a, b, pt = law[5], law[6], law[7], law[8], law[9]
+    ea = e * inv_vol
+    ex = math.exp(min(ea / eps_d, 250.0))
+    sig = s0 + h * ea + s_d * (ex - 1.0)
+    dsig = h + s_d / eps_d * ex
+    s = max(sig, s_min)
+    den = pt + s / 3.0
+    pc = s * (a * s + b) / den if sig >= s_min else 0.0
+    dpc = (a * s * s / 3.0 + 2.0 * a * pt * s + b * pt) / (den * den) * dsig * inv_vol
+    if pc < pc_min:
+        return pc_min, 0.0
+    return pc, dpc
+
+
+@_jit
+def residual(dl, p_tr, q_tr, K, G, eps_n, model, law):
+    """r(dl), dr/d(dl) and (a, g, p, q, eps_v_p, p_c, H) of returnmap._residual."""
+    ia2 = 1.0 / model[4] ** 2
+    b2, pt, s = model[5], model[6], 1.0 / model[7] ** 2
+    a = 1.0 + 2.0 * K * b2 * dl
+    g = 1.0 + 6.0 * G * dl
+    p = p_tr / a
+    q = q_tr / g
+    ev = eps_n + (p_tr - p) / K
+    pc, H = hardening(ev, law)
+    r = (q * q * ia2 + (p + pt) * (p - pc)) * s
+    dp = -2.0 * K * b2 * p / a
+    dq = -6.0 * G * q / g
+    de = 2.0 * b2 * p / a
+    dr = (2.0 * q * dq * ia2 + dp * (p - pc) + (p + pt) * (dp - H * de)) * s
+    scale = max(1.0, (q * q * ia2 + (abs(p) + pt) * (abs(p) + pc)) * s)
+    return r, dr, scale, a, g, p, q, ev, pc, H
+
+
+@_jit
+def solve_local(p_tr, q_tr, K, G, eps_n, pc_n, model, law):
+    """returnmap.solve_local at one point: (converged, dl, a, g, p, q, eps_v_p, p_c, H)."""
+    alpha, b2, pt, beta = model[4], model[5], model[6], model[11]
+    if beta > 0.0:
+        root = True if pt > 0.0 else p_tr > 0.0
+    else:
+        root = (p_tr + pt) * (p_tr - pc_n) < 0.0
+    dl = 0.0
+    if root:
+        inside = -(p_tr + pt) * (p_tr - pc_n)
+        x = 0.0
+        if inside > 0.0:
+            x = (q_tr / (alpha * math.sqrt(inside)) - 1.0) / (6.0 * G)
+        elif p_tr > pc_n and b2 > 0.0:
+            x = (p_tr / pc_n - 1.0) / (2.0 * K * b2)
+        if not (math.isfinite(x) and x > 0.0):
+            x = 0.0
+        lo, hi = 0.0, math.inf
+        xs = 1.0 / (6.0 * G + 2.0 * K * b2)
+        dl = x
+        for _ in range(int(model[9])):
+            r, dr, scale, a, g, p, q, ev, pc, H = residual(x, p_tr, q_tr, K, G, eps_n,
+                                                           model, law)
+            dr = dr + 12.0 * G * r / g
+            if r > 0.0:
+                lo = x
+            else:
+                hi = x
+            if abs(r) <= 1e-13 * scale or (math.isfinite(hi) and hi - lo <= 4e-16 * hi) \
+                    or not math.isfinite(r):
+                dl = x
+                break
+            xn = x - r / dr if dr != 0.0 else math.nan
+            if not (dr < 0.0 and lo < xn < hi and math.isfinite(xn)):
+                xn = 0.5 * (lo + hi) if math.isfinite(hi) else max(4.0 * x, xs)
+            x = xn
+            dl = x
+    r, dr, scale, a, g, p, q, ev, pc, H = residual(dl, p_tr, q_tr, K, G, eps_n, model, law)
+    ok = root and math.isfinite(r) and abs(r) <= 1e-10 * scale and dl >= 0.0
+    return ok, dl, a, g, p, q, ev, pc, H
+
+
+@_jit
+def log_sym2(b11, b12, b22, D, L):
+    """tensors.log_sym2 with derivative L (filled) at one point: (e11, e12, e22)."""
+    m = 0.5 * (b11 + b22)
+    w = 0.5 * (b11 - b22)
+    r2 = w * w + b12 * b12
+    y = r2 / (m * m)
+    if y < 0.02:
+        h = 1.0 / 25.0
+        dh = 12.0 / 25.0
+        for k in range(11, -1, -1):
+            h = h * y + 1.0 / (2 * k + 1)
+            if k >= 1:
+                dh = dh * y + k / (2 * k + 1)
+    else:
+        d = math.sqrt(r2)
+        l1 = m + d
+        h = 0.5 * math.log(l1 * l1 / D) * m / d
+        dh = (m * m / D - h) / (2.0 * y)
+    c = h / (2.0 * m)
+    q = 0.25 * math.log(D)
+    iD4 = 0.25 / D
+    gq0, gq1, gq2 = b22 * iD4, -2.0 * b12 * iD4, b11 * iD4
+    im = 1.0 / m
+    im2 = im * im
+    ym = y * im
+    gy0, gy1, gy2 = w * im2 - ym, 2.0 * b12 * im2, -w * im2 - ym
+    k1 = dh * 0.5 * im
+    k2 = 0.5 * c * im
+    gc0, gc1, gc2 = k1 * gy0 - k2, k1 * gy1, k1 * gy2 - k2
+    hc = 0.5 * c
+    L[0, 0] = gq0 + w * gc0 + hc
+    L[0, 1] = gq1 + w * gc1
+    L[0, 2] = gq2 + w * gc2 - hc
+    L[2, 0] = gq0 - w * gc0 - hc
+    L[2, 1] = gq1 - w * gc1
+    L[2, 2] = gq2 - w * gc2 + hc
+    L[1, 0] = b12 * gc0
+    L[1, 1] = b12 * gc1 + c
+    L[1, 2] = b12 * gc2
+    return q + c * w, c * b12, q - c * w
+
+
+@_jit
+def point(i, F, Fn, be_n, eps_n, tangent, model, law, rr, P, A, be, eps_out, tau,
+          rho_out, failed, plastic, local, L, Je, Jt):
+    rho0, cE, gamma, nu, alpha = model[0], model[1], model[2], model[3], model[4]
+    b2, pt, pc0, ytol = model[5], model[6], model[7], model[8]
+    elastic_only = model[10] != 0.0
+    F11, F12, F21, F22, F33 = F[i, 0], F[i, 1], F[i, 2], F[i, 3], F[i, 4]
+    j = F11 * F22 - F12 * F21
+    bad = not (math.isfinite(F11) and math.isfinite(F12) and math.isfinite(F21)
+               and math.isfinite(F22) and math.isfinite(F33) and j > 0.0 and F33 > 0.0)
+    if bad:
+        F11, F12, F21, F22, F33 = 1.0, 0.0, 0.0, 1.0, 1.0
+        j = 1.0
+    # G_n = F_n^-1 b^e_n F_n^-T
+    a11, a12, a21, a22, a33 = Fn[i, 0], Fn[i, 1], Fn[i, 2], Fn[i, 3], Fn[i, 4]
+    ijn = 1.0 / (a11 * a22 - a12 * a21)
+    i11, i12, i21, i22 = a22 * ijn, -a12 * ijn, -a21 * ijn, a11 * ijn
+    c11, c12, c22, c33 = be_n[i, 0], be_n[i, 1], be_n[i, 2], be_n[i, 3]
+    t11 = i11 * c11 + i12 * c12
+    t12 = i11 * c12 + i12 * c22
+    t21 = i21 * c11 + i22 * c12
+    t22 = i21 * c12 + i22 * c22
+    G11 = t11 * i11 + t12 * i12
+    G12 = t11 * i21 + t12 * i22
+    G22 = t21 * i21 + t22 * i22
+    G33 = c33 / (a33 * a33)
+    detG = (c11 * c22 - c12 * c12) * ijn * ijn
+    # trial b^e = F G F^T and its logarithm
+    M11 = F11 * G11 + F12 * G12
+    M12 = F11 * G12 + F12 * G22
+    M21 = F21 * G11 + F22 * G12
+    M22 = F21 * G12 + F22 * G22
+    b11 = M11 * F11 + M12 * F12
+    b12 = M11 * F21 + M12 * F22
+    b22 = M21 * F21 + M22 * F22
+    b33 = F33 * F33 * G33
+    e11, e12, e22 = log_sym2(b11, b12, b22, j * j * detG, L)
+    e33 = 0.5 * math.log(b33)
+    # density-dependent moduli
+    rho = rho0 / (j * F33)
+    rho_s = min(rho, 1.0)
+    E = cE * rho_s ** gamma
+    K = E / (3.0 * (1.0 - 2.0 * nu))
+    Gm = E / (2.0 * (1.0 + nu))
+    ev = e11 + e22 + e33
+    m3 = ev / 3.0
+    d11, d22, d33, d12 = e11 - m3, e22 - m3, e33 - m3, e12
+    dd = d11 * d11 + d22 * d22 + d33 * d33 + 2.0 * d12 * d12
+    p_tr = -K * ev
+    q_tr = _SQRT6 * Gm * math.sqrt(dd)
+    p, ginv, eps_new = p_tr, 1.0, eps_n[i]
+    is_plastic, local_fail = False, False
+    a_v, a_e, a_eta, b_v, b_e, b_eta = K, 0.0, K * ev, 0.0, 0.0, 1.0
+    if not elastic_only and not bad:
+        pc_n = hardening(eps_n[i], law)[0]
+        phi = (q_tr * q_tr / alpha ** 2 + (p_tr + pt) * (p_tr - pc_n)) / pc0 ** 2
+        if phi > ytol:
+            ok, dl, a, g, ps, qs, evs, pc, H = solve_local(p_tr, q_tr, K, Gm, eps_n[i],
+                                                           pc_n, model, law)
+            if not ok:
+                local_fail = True
+            else:
+                is_plastic = True
+                p, ginv, eps_new = ps, 1.0 / g, evs
+                if tangent:  # tangent.plastic_coefficients
+                    iK = 1.0 / K
+                    Phi_p = 2.0 * ps + pt - pc
+                    Phi_q = 2.0 * qs / alpha ** 2
+                    Phi_e = -(ps + pt) * H
+                    Phi_pp = Phi_p - Phi_e * iK
+                    ia, ig = 1.0 / a, 1.0 / g
+                    P2 = -2.0 * b2 * dl * ps * ia
+                    P3 = -2.0 * K * b2 * ps * ia
+                    Q2 = -6.0 * dl * qs * ig
+                    Q3 = -6.0 * Gm * qs * ig
+                    iden = 1.0 / (Phi_pp * P3 + Phi_q * Q3)
+                    Cp = Phi_pp * ia + Phi_e * iK
+                    Cq = Phi_q * ig
+                    CK = Phi_pp * P2 - Phi_e * (p_tr - ps) * iK * iK
+                    CG = Phi_q * Q2
+                    Lv = Cp * K * iden
+                    Le = -Cq * _SQRT6 * Gm * iden
+                    Leta = -(Cp * p_tr + Cq * q_tr + CK * K + CG * Gm) * iden
+                    a_v = K * ia - P3 * Lv
+                    a_e = -P3 * Le
+                    a_eta = -(p_tr * ia + P2 * K) - P3 * Leta
+                    b_v = -6.0 * Gm * Lv * ig
+                    b_e = -6.0 * Gm * Le * ig
+                    b_eta = (1.0 - 6.0 * Gm * Leta) * ig
+                if math.isfinite(rr):  # Duvaut-Lions: (trial + r return) / (1 + r)
+                    ginv_inf = ginv
+                    p = (p_tr + rr * p) / (1.0 + rr)
+                    ginv = (1.0 + rr * ginv_inf) / (1.0 + rr)
+                    eps_new = (eps_n[i] + rr * eps_new) / (1.0 + rr)
+                    if tangent:  # foam._blend_coefficients
+                        w, wr = 1.0 / (1.0 + rr), rr / (1.0 + rr)
+                        to_s = ginv_inf / ginv
+                        a_v = w * K + wr * a_v
+                        a_e = wr * a_e
+                        a_eta = w * K * ev + wr * a_eta
+                        b_v = wr * to_s * b_v
+                        b_e = wr * to_s * b_e
+                        b_eta = (w + wr * ginv_inf * b_eta) / ginv
+    # stress
+    c2 = 2.0 * Gm * ginv
+    s11, s12, s22, s33 = c2 * d11, c2 * d12, c2 * d22, c2 * d33
+    tau[i, 0] = s11 - p
+    tau[i, 1] = s12
+    tau[i, 2] = s22 - p
+    tau[i, 3] = s33 - p
+    ij = 1.0 / j
+    W11, W12, W21, W22 = F22 * ij, -F21 * ij, -F12 * ij, F11 * ij   # F^-T
+    P0 = tau[i, 0] * W11 + s12 * W21
+    P1 = tau[i, 0] * W12 + s12 * W22
+    P2_ = s12 * W11 + tau[i, 2] * W21
+    P3_ = s12 * W12 + tau[i, 2] * W22
+    P4 = tau[i, 3] / F33
+    # new b^e: the trial where elastic, exp(2 eps^e) where plastic (tensors.exp2_sym2)
+    if is_plastic:
+        em = -p / (3.0 * K)
+        x11, x12, x22 = em + ginv * d11, ginv * d12, em + ginv * d22
+        mm = x11 + x22
+        ww = x11 - x22
+        y12 = 2.0 * x12
+        dx = math.sqrt(ww * ww + y12 * y12)
+        emm = math.exp(min(mm, 700.0))
+        ch = math.cosh(min(dx, 700.0))
+        sh = 1.0 + dx * dx / 6.0 if dx < 1e-4 else math.sinh(min(dx, 700.0)) / dx
+        be[i, 0] = emm * (ch + sh * ww)
+        be[i, 1] = emm * sh * y12
+        be[i, 2] = emm * (ch - sh * ww)
+        be[i, 3] = math.exp(2.0 * (em + ginv * d33))
+    else:
+        be[i, 0], be[i, 1], be[i, 2], be[i, 3] = b11, b12, b22, b33
+    eps_out[i] = eps_new
+    rho_out[i] = rho_s
+    plastic[i] = is_plastic
+    local[i] = local_fail
+    failed[i] = bad or local_fail
+    if bad:
+        P0 = P1 = P2_ = P3_ = P4 = 0.0
+    P[i, 0], P[i, 1], P[i, 2], P[i, 3], P[i, 4] = P0, P1, P2_, P3_, P4
+    if not tangent:
+        return
+    if bad:
+        for a_ in range(5):
+            for b_ in range(5):
+                A[i, a_, b_] = 0.0
+        return
+    # consistent tangent (tangent.fill_tangent at one point)
+    fac = -gamma if rho < 1.0 else 0.0
+    iF33 = 1.0 / F33
+    for a_ in range(4):
+        for b_ in range(5):
+            Je[a_, b_] = 0.0
+    for k in range(3):
+        Je[k, 0] = 2.0 * L[k, 0] * M11 + L[k, 1] * M21
+        Je[k, 1] = 2.0 * L[k, 0] * M12 + L[k, 1] * M22
+        Je[k, 2] = L[k, 1] * M11 + 2.0 * L[k, 2] * M21
+        Je[k, 3] = L[k, 1] * M12 + 2.0 * L[k, 2] * M22
+    Je[3, 4] = iF33
+    inv = 1.0 / math.sqrt(dd) if dd > 0.0 else 0.0
+    cdev = c2
+    ss0, ss1, ss2, ss3 = s11, s12, s22, s33
+    for b_ in range(5):
+        dev = Je[0, b_] + Je[2, b_] + Je[3, b_]
+        if b_ == 0:
+            deta = fac * W11
+        elif b_ == 1:
+            deta = fac * W12
+        elif b_ == 2:
+            deta = fac * W21
+        elif b_ == 3:
+            deta = fac * W22
+        else:
+            deta = fac * iF33
+        vol = a_v * dev + a_eta * deta
+        dvs = b_eta * deta
+        if is_plastic:
+            nde = (d11 * inv) * Je[0, b_] + (2.0 * d12 * inv) * Je[1, b_] \
+                + (d22 * inv) * Je[2, b_] + (d33 * inv) * Je[3, b_]
+            vol += a_e * nde
+            dvs += b_v * dev + b_e * nde
+        vol -= (cdev / 3.0) * dev
+        Jt[0, b_] = Je[0, b_] * cdev + vol + ss0 * dvs
+        Jt[1, b_] = Je[1, b_] * cdev + ss1 * dvs
+        Jt[2, b_] = Je[2, b_] * cdev + vol + ss2 * dvs
+        Jt[3, b_] = Je[3, b_] * cdev + vol + ss3 * dvs
+    for b_ in range(5):
+        A[i, 0, b_] = Jt[0, b_] * W11 + Jt[1, b_] * W21
+        A[i, 1, b_] = Jt[0, b_] * W12 + Jt[1, b_] * W22
+        A[i, 2, b_] = Jt[1, b_] * W11 + Jt[2, b_] * W21
+        A[i, 3, b_] = Jt[1, b_] * W12 + Jt[2, b_] * W22
+        A[i, 4, b_] = Jt[3, b_] * iF33
+    # - P dF^T F^-T: A[2i+j, 2l+k] -= P_ik W_lj
+    Pm00, Pm01, Pm10, Pm11 = P0, P1, P2_, P3_
+    for ii in range(2):
+        for jj in range(2):
+            for ll in range(2):
+                for kk in range(2):
+                    Pik = (Pm00 if kk == 0 else Pm01) if ii == 0 else (Pm10 if kk == 0 else Pm11)
+                    Wlj = (W11 if jj == 0 else W12) if ll == 0 else (W21 if jj == 0 else W22)
+                    A[i, 2 * ii + jj, 2 * ll + kk] -= Pik * Wlj
+    A[i, 4, 4] -= P4 * iF33
+
+
+@njit(cache=True, nogil=True, parallel=True)
+def _kernel(F, Fn, be_n, eps_n, tangent, model, law, rr, P, A, be, eps_out, tau, rho_out,
+            failed, plastic, local):
+    """All points, in 64 blocks spread over numba's threads."""
+    n = F.shape[0]
+    nblocks = 64
+    for blk in prange(nblocks):
+        L = np.empty((3, 3))
+        Je = np.empty((4, 5))
+        Jt = np.empty((4, 5))
+        for i in range(blk * n // nblocks, (blk + 1) * n // nblocks):
+            point(i, F, Fn, be_n, eps_n, tangent, model, law, rr, P, A, be, eps_out, tau,
+                  rho_out, failed, plastic, local, L, Je, Jt)
+
