@@ -53,6 +53,11 @@ class PointOperator:
         self.group = points.group
         self.dofs = _local_dofs(points.nodes[:: points.group])  # (ngroups, 2k)
 
+    @functools.cached_property
+    def _compiled(self):
+        """:mod:`foamfe.assembly_kernel`, or None (numpy; see :mod:`foamfe.kernels`)."""
+        return compiled_module("foamfe.assembly_kernel")
+
     @classmethod
     def deformation_gradient(cls, points: PointSet) -> "PointOperator":
         """F at volume points, components (RR, RZ, ZR, ZZ, TT).
@@ -93,6 +98,8 @@ class PointOperator:
 
     def apply(self, u: np.ndarray) -> np.ndarray:
         """(n, c) point quantities y = D u_loc + y0."""
+        if self._compiled is not None:
+            return self._compiled.apply_linear(self, u) + self.offset
         return np.einsum("pcd,pd->pc", self.D, self.local(u)) + self.offset
 
     def active_groups(self, values: np.ndarray) -> np.ndarray | None:
@@ -108,6 +115,8 @@ class PointOperator:
 
     def local_vector(self, s: np.ndarray, groups: np.ndarray | None = None) -> np.ndarray:
         """(ngroups, 2k) group sums of w D^T s for point values s (n, c)."""
+        if self._compiled is not None:
+            return self._compiled.local_vector(self, s, groups)
         p = self._points(groups)
         ws = s[p] * self.points.weight[p, None]
         v = np.einsum("pcd,pc->pd", self.D_test[p], ws)
@@ -207,11 +216,6 @@ class PointOperator:
         ng = len(self.dofs) if groups is None else len(groups)
         out = np.empty((2, 2, ng, k, k)) if out is None else out
         return self._blocks(wC, trial, test, out)
-
-    @functools.cached_property
-    def _compiled(self):
-        """:mod:`foamfe.assembly_kernel`, or None (numpy; see :mod:`foamfe.kernels`)."""
-        return compiled_module("foamfe.assembly_kernel")
 
     def local_matrix(self, C: np.ndarray, groups: np.ndarray | None = None) -> np.ndarray:
         """(ngroups, 2k, 2k) group sums of w D^T C D for point matrices C (n, c, c),

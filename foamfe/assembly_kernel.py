@@ -1,7 +1,9 @@
-"""Compiled (numba, optional) local matrices of short rows and their scatter.
+"""Compiled (numba, optional) point operators: fields at points, local vectors, and the
+local matrices of short rows with their scatter.
 
-:meth:`foamfe.assembly.PointOperator.local_matrix` and the scatter of
-:meth:`foamfe.assembly.Assembly.matrix` for the FEM's rows (k = 6 nodes): the same sums
+:meth:`foamfe.assembly.PointOperator.apply`, ``local_vector``, ``local_matrix`` and the
+scatter of :meth:`foamfe.assembly.Assembly.matrix` for the FEM's rows (k = 6 nodes, the
+matrices; the fields and vectors for any row): the same sums
 :math:`K_g = \\sum_{p \\in g} w_p D_{test,p}^T C_p D_p`, one group at a time over numba's
 threads, skipping the zero entries of D (each row of the F operator acts on one
 displacement direction only), then added into the CSR data in one serial pass (groups
@@ -48,10 +50,58 @@ def scatter_add(values, target, data):
         data[target[i]] += values[i]
 
 
+@njit(cache=True, nogil=True, parallel=True)
+def point_values(D, dofs, group, u, out):
+    """out[p] = D_p u[dofs of p's group] (the linear part of PointOperator.apply)."""
+    c, m = D.shape[1], D.shape[2]
+    for p in prange(D.shape[0]):
+        row = dofs[p // group]
+        for a in range(c):
+            acc = 0.0
+            for s in range(m):
+                acc += D[p, a, s] * u[row[s]]
+            out[p, a] = acc
+
+
+@njit(cache=True, nogil=True, parallel=True)
+def local_vectors(Dt, w, s, group, groups, out):
+    """out[i] = sum over the points p of group groups[i] of w_p Dt_p^T s_p, (m,)."""
+    c, m = Dt.shape[1], Dt.shape[2]
+    for gi in prange(len(groups)):
+        g = groups[gi]
+        for r in range(m):
+            out[gi, r] = 0.0
+        for p in range(g * group, (g + 1) * group):
+            for a in range(c):
+                ws = w[p] * s[p, a]
+                if ws != 0.0:
+                    for r in range(m):
+                        out[gi, r] += Dt[p, a, r] * ws
+
+
+def _groups(op, groups: np.ndarray | None) -> np.ndarray:
+    return np.arange(len(op.dofs)) if groups is None else np.asarray(groups, dtype=np.int64)
+
+
+def apply_linear(op, v: np.ndarray) -> np.ndarray:
+    """:meth:`PointOperator.apply_linear` computed by :func:`point_values`."""
+    out = np.empty(op.D.shape[:2])
+    point_values(op.D, op.dofs, op.group, np.ascontiguousarray(v, dtype=float), out)
+    return out
+
+
+def local_vector(op, s: np.ndarray, groups: np.ndarray | None) -> np.ndarray:
+    """:meth:`PointOperator.local_vector` computed by :func:`local_vectors`."""
+    groups = _groups(op, groups)
+    out = np.empty((len(groups), op.D.shape[2]))
+    local_vectors(op.D_test, op.points.weight, np.ascontiguousarray(s, dtype=float), op.group,
+                  groups, out)
+    return out
+
+
 def local_matrix(op, C: np.ndarray, groups: np.ndarray | None) -> np.ndarray:
     """:meth:`PointOperator.local_matrix` computed by :func:`local_matrices`."""
-    G = len(op.dofs)
-    groups = np.arange(G) if groups is None else np.asarray(groups, dtype=np.int64)
+    groups = _groups(op, groups)
     m = op.D.shape[2]
     out = np.empty((len(groups), m, m))
     local_matrices(op.D, op.D_test, op.points.weight, np.ascontiguousarray(C), op.group, groups,

@@ -124,6 +124,8 @@ def test_matrix_skips_inactive_groups_and_vector_matches(paths):
     dofs = np.repeat(ops["edge"].dofs, 3, axis=0)
     f = np.einsum("pca,pc->pa", ops["edge"].D_test, s * edge.weight[:, None])
     assert np.allclose(a.vector({"edge": s}), np.bincount(dofs.ravel(), f.ravel(), 2 * nnodes))
+    u = rng.standard_normal(2 * nnodes)
+    assert np.allclose(ops["edge"].apply(u), np.einsum("pcd,pd->pc", ops["edge"].D, u[dofs]))
 
 
 def test_local_blocks_are_the_interleaved_local_matrix():
