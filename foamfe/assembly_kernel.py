@@ -17,7 +17,7 @@ import numpy as np
 from numba import njit, prange
 
 
-@njit(cache=True, nogil=True, parallel=True)
+@njit(cache=True, nogil=True, parallel=True, error_model="numpy")
 def local_matrices(D, Dt, w, C, group, groups, out):
     """out[i] = sum over the points p of group groups[i] of w_p Dt_p^T C_p D_p, (m, m)."""
     c, m = D.shape[1], D.shape[2]
@@ -43,14 +43,14 @@ def local_matrices(D, Dt, w, C, group, groups, out):
                             K[r, s] += t * X[a, s]
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, error_model="numpy")
 def scatter_add(values, target, data):
     """data[target[i]] += values[i] (flat arrays; repeated targets add up)."""
     for i in range(values.shape[0]):
         data[target[i]] += values[i]
 
 
-@njit(cache=True, nogil=True, parallel=True)
+@njit(cache=True, nogil=True, parallel=True, error_model="numpy")
 def point_values(D, dofs, group, u, out):
     """out[p] = D_p u[dofs of p's group] (the linear part of PointOperator.apply)."""
     c, m = D.shape[1], D.shape[2]
@@ -63,7 +63,7 @@ def point_values(D, dofs, group, u, out):
             out[p, a] = acc
 
 
-@njit(cache=True, nogil=True, parallel=True)
+@njit(cache=True, nogil=True, parallel=True, error_model="numpy")
 def local_vectors(Dt, w, s, group, groups, out):
     """out[i] = sum over the points p of group groups[i] of w_p Dt_p^T s_p, (m,)."""
     c, m = Dt.shape[1], Dt.shape[2]

@@ -47,7 +47,7 @@ def update(F, Fn, be_n, eps_n, tangent: bool, model, law, r: float, out: dict) -
 
 
 # numba caches the compiled functions on disk (__pycache__): the first run pays ~6 s
-_jit = njit(cache=True, nogil=True)
+_jit = njit(cache=True, nogil=True, error_model="numpy")
 
 
 @_jit
@@ -380,7 +380,7 @@ def point(i, F, Fn, be_n, eps_n, tangent, model, law, rr, P, A, be, eps_out, tau
     A[i, 4, 4] -= P4 * iF33
 
 
-@njit(cache=True, nogil=True, parallel=True)
+@njit(cache=True, nogil=True, parallel=True, error_model="numpy")
 def _kernel(F, Fn, be_n, eps_n, tangent, model, law, rr, P, A, be, eps_out, tau, rho_out,
             failed, plastic, local):
     """All points, in 64 blocks spread over numba's threads."""
