@@ -30,6 +30,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from foamfe.kernels import compiled_module
+
 BASES = {"linear": 1, "quadratic": 2}
 
 
@@ -197,7 +199,14 @@ def mls_shape(xp: np.ndarray, xn: np.ndarray, rn: np.ndarray, valid: np.ndarray,
     -------
     ShapeValues. Points with count < m or a singular A get N = 0 and cond = inf; the
     caller decides what to do with them (:func:`efg.discretization` raises).
+
+    With numba (see :mod:`foamfe.kernels`) the quartic and cubic weights run in the
+    compiled :mod:`efg.mls_kernel`, point by point.
     """
+    compiled = compiled_module("efg.mls_kernel")
+    if compiled is not None and weight in compiled.KINDS:
+        return compiled.mls_shape(xp, xn, rn, valid, degree, compiled.KINDS[weight], out,
+                                  gradients)
     G, g, _ = xp.shape
     m = len(exponents(degree))
     centre = xp.mean(axis=1)  # (G, 2), the basis shift x̄
