@@ -320,6 +320,7 @@ class Assembly:
                 self._targets[name, None] = (where.ravel(), self.nnz)
         self._scatter: dict[tuple, sp.csr_matrix | None] = {}
         self._buffers: dict[tuple, np.ndarray] = {}
+        self._plans: dict[str, tuple | None] = {}
 
     #: shortest row (nodes per group) assembled by direction blocks (measured: EFG rows
     #: of 30-60 nodes gain 1.3-1.8x, FEM rows of 6 lose 1.4x to the per-block overhead)
@@ -329,6 +330,37 @@ class Assembly:
     #: product gathers without write conflicts and beats bincount, whose writes miss
     #: cache: 29M local entries of the EFG indentation, 0.077 s against 0.092 s)
     SPARSE_SCATTER_MAX = 2**25
+
+    def _long_row_plan(self, name: str):
+        """For the compiled long-row kernel (None: numpy): each group's unpadded row
+        length, its node-pair map (G, k, k), and a split of the groups into two halves
+        by the radius of their centroid whose members share no node with the other
+        half's (so two threads add into the CSR data without conflicts), plus the
+        interface groups that do."""
+        if name not in self._plans:
+            self._plans[name] = self._make_long_row_plan(name)
+        return self._plans[name]
+
+    def _make_long_row_plan(self, name: str):
+        op = self.operators[name]
+        if op._compiled is None:
+            return None
+        nodes = op.dofs[:, 0::2] // 2
+        G, k = nodes.shape
+        pad = np.zeros(nodes.shape, dtype=bool)
+        pad[:, 1:] = nodes[:, 1:] == nodes[:, :1]
+        length = k - pad.sum(axis=1)
+        if not np.array_equal(pad, np.arange(k) >= np.maximum(length, 1)[:, None]):
+            return None  # padding inside a row
+        R = op.points.R.reshape(G, -1).mean(axis=1)
+        half = R > np.median(R)
+        used = np.zeros((2, (self.ndofs + 1) // 2), dtype=bool)
+        for h in (0, 1):
+            used[h, nodes[(half == h)[:, None] & ~pad]] = True
+        interface = np.any((used[0] & used[1])[nodes] & ~pad, axis=1)
+        halves = tuple(np.flatnonzero((half == h) & ~interface) for h in (0, 1))
+        node_pos = np.ascontiguousarray(self._targets[name, None][0].reshape(G, k, k))
+        return length.astype(np.intp), node_pos, halves, np.flatnonzero(interface)
 
     def _buffer(self, key: tuple) -> np.ndarray:
         """The reused output array of ``local_blocks`` for ``key`` = (name, width class)."""
@@ -379,8 +411,7 @@ class Assembly:
     def matrix(self, contributions: dict[str, np.ndarray]) -> sp.csr_matrix:
         """Global CSR matrix :math:`\\sum_p w_p D_p^T C_p D_p` in the fixed pattern."""
         data = np.zeros(self.nnz)
-        pairs = np.zeros((4, self.nnz // 4)) if any(self._blocks[k] for k in contributions) \
-            else None
+        pairs = None  # node-pair sums of the numpy long-row path, made when needed
         for name, C in contributions.items():
             op, blocks = self.operators[name], self._blocks[name]
             groups = op.active_groups(C)
@@ -388,7 +419,17 @@ class Assembly:
                 continue
             if not blocks:
                 self._add(data, pairs, (name, None), op.local_matrix(C, groups), groups)
-            elif groups is not None:
+                continue
+            plan = self._long_row_plan(name) if groups is None else None
+            if plan is not None:
+                length, node_pos, halves, interface = plan
+                op._compiled.long_rows(op.D, op.D_test, op.points.weight,
+                                       np.ascontiguousarray(C), op.group, length, node_pos,
+                                       self._pair_pos[0], self._pair_pos[2], halves,
+                                       interface, data)
+                continue
+            pairs = np.zeros((4, self.nnz // 4)) if pairs is None else pairs
+            if groups is not None:
                 self._add(data, pairs, (name, None), op.local_blocks(C, groups), groups)
             else:
                 for i in range(len(op.width_classes)):

@@ -107,3 +107,53 @@ def local_matrix(op, C: np.ndarray, groups: np.ndarray | None) -> np.ndarray:
     local_matrices(op.D, op.D_test, op.points.weight, np.ascontiguousarray(C), op.group, groups,
                    out)
     return out
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def _long_row_group(g, D, Dt, w, C, group, length, node_pos, base, second, data, K, X):
+    """Group g's local matrix over its unpadded row (2 length[g] DOFs), added at the CSR
+    positions of its node pairs: (2I + a, 2J + b) -> (base, second)[a][pair(I, J)] + b."""
+    c = D.shape[1]
+    mm = 2 * length[g]
+    for r in range(mm):
+        for s in range(mm):
+            K[r, s] = 0.0
+    for p in range(g * group, (g + 1) * group):
+        for a in range(c):
+            for s in range(mm):
+                X[a, s] = 0.0
+            for b in range(c):
+                cab = w[p] * C[p, a, b]
+                if cab != 0.0:
+                    for s in range(mm):
+                        X[a, s] += cab * D[p, b, s]
+        for a in range(c):
+            for r in range(mm):
+                t = Dt[p, a, r]
+                if t != 0.0:
+                    for s in range(mm):
+                        K[r, s] += t * X[a, s]
+    for i in range(length[g]):
+        for j in range(length[g]):
+            pair = node_pos[g, i, j]
+            p0, p1 = base[pair], second[pair]
+            data[p0] += K[2 * i, 2 * j]
+            data[p0 + 1] += K[2 * i, 2 * j + 1]
+            data[p1] += K[2 * i + 1, 2 * j]
+            data[p1 + 1] += K[2 * i + 1, 2 * j + 1]
+
+
+@njit(cache=True, nogil=True, parallel=True, error_model="numpy")
+def long_rows(D, Dt, w, C, group, length, node_pos, base, second, halves, interface, data):
+    """All groups of long rows into the CSR ``data``: the two ``halves`` (groups that
+    share no node with the other half's) on two threads, then the ``interface`` groups."""
+    c, m = D.shape[1], D.shape[2]
+    for h in prange(2):
+        K = np.empty((m, m))
+        X = np.empty((c, m))
+        for g in halves[h]:
+            _long_row_group(g, D, Dt, w, C, group, length, node_pos, base, second, data, K, X)
+    K = np.empty((m, m))
+    X = np.empty((c, m))
+    for g in interface:
+        _long_row_group(g, D, Dt, w, C, group, length, node_pos, base, second, data, K, X)

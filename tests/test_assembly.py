@@ -50,14 +50,16 @@ def _reference(ndofs: int, ops: dict, C: dict) -> sp.csr_matrix:
 
 
 @pytest.fixture(params=[(1, 2**24, 8), (1, 2**24, 2), (1, 0, 8), (10**6, 2**24, 8),
-                        (10**6, 0, 8), (10**6, 2**24, 8, "compiled")],
+                        (10**6, 0, 8), (10**6, 2**24, 8, "compiled"), (1, 2**24, 8, "compiled")],
                 ids=["blocks-sparse", "blocks-sparse-narrow-classes", "blocks-bincount",
-                     "interleaved-sparse", "interleaved-bincount", "interleaved-compiled"])
+                     "interleaved-sparse", "interleaved-bincount", "interleaved-compiled",
+                     "blocks-compiled"])
 def paths(request, monkeypatch):
     """Both local layouts (direction blocks / interleaved), both scatters (a sparse
     product, or bincount for maps too large to keep as a matrix), for blocks wide and
     narrow row-width classes (padded rows then fall into up to 5 classes), and the
-    interleaved layout's compiled kernel (:mod:`foamfe.assembly_kernel`)."""
+    compiled kernels of both layouts (:mod:`foamfe.assembly_kernel`; for long rows the
+    two-halves-and-interface split, here with the inactive groups' numpy path beside it)."""
     if request.param[3:] == ("compiled",):
         pytest.importorskip("numba")
         monkeypatch.delenv("FOAMFE_KERNELS", raising=False)
