@@ -1,13 +1,14 @@
 """Compiled (numba, optional) point operators: fields at points, local vectors, and the
-local matrices of short rows with their scatter.
+tangent's local matrices with their addition into the CSR data.
 
-:meth:`foamfe.assembly.PointOperator.apply`, ``local_vector``, ``local_matrix`` and the
-scatter of :meth:`foamfe.assembly.Assembly.matrix` for the FEM's rows (k = 6 nodes, the
-matrices; the fields and vectors for any row): the same sums
-:math:`K_g = \\sum_{p \\in g} w_p D_{test,p}^T C_p D_p`, one group at a time over numba's
-threads, skipping the zero entries of D (each row of the F operator acts on one
-displacement direction only), then added into the CSR data in one serial pass (groups
-share nodes, so that pass cannot be split without write conflicts). Switched by
+:meth:`foamfe.assembly.PointOperator.apply`, ``local_vector`` and ``local_matrix``, and
+the scatter of :meth:`foamfe.assembly.Assembly.matrix`: the same sums
+:math:`K_g = \\sum_{p \\in g} w_p D_{test,p}^T C_p D_p`, one group at a time, skipping the
+zero entries of D (each row of the F operator acts on one displacement direction only).
+Groups share nodes, so their additions into the CSR data conflict: short (FEM) rows are
+computed over the threads and added in one serial pass; long (EFG) rows, too large to
+buffer, are added as they are computed, by two threads on two halves of the groups that
+share no node, then serially for the groups on the interface. Switched by
 :mod:`foamfe.kernels`; importing this module imports numba.
 """
 
@@ -17,30 +18,40 @@ import numpy as np
 from numba import njit, prange
 
 
+@njit(cache=True, nogil=True, error_model="numpy")
+def _group_matrix(g, D, Dt, w, C, group, mm, K, X):
+    """K[:mm, :mm] = sum over the points p of group g of w_p Dt_p^T C_p D_p, the first mm
+    local DOFs only (X: (c, >= mm) scratch)."""
+    c = D.shape[1]
+    for r in range(mm):
+        for s in range(mm):
+            K[r, s] = 0.0
+    for p in range(g * group, (g + 1) * group):
+        for a in range(c):
+            for s in range(mm):
+                X[a, s] = 0.0
+            for b in range(c):
+                cab = w[p] * C[p, a, b]
+                if cab != 0.0:
+                    for s in range(mm):
+                        X[a, s] += cab * D[p, b, s]
+        for a in range(c):
+            for r in range(mm):
+                t = Dt[p, a, r]
+                if t != 0.0:
+                    for s in range(mm):
+                        K[r, s] += t * X[a, s]
+
+
 @njit(cache=True, nogil=True, parallel=True, error_model="numpy")
 def local_matrices(D, Dt, w, C, group, groups, out):
     """out[i] = sum over the points p of group groups[i] of w_p Dt_p^T C_p D_p, (m, m)."""
     c, m = D.shape[1], D.shape[2]
-    for gi in prange(len(groups)):
-        g = groups[gi]
+    n, nblocks = len(groups), 64
+    for blk in prange(nblocks):
         X = np.empty((c, m))
-        K = out[gi]
-        K[:, :] = 0.0
-        for p in range(g * group, (g + 1) * group):
-            for a in range(c):
-                for s in range(m):
-                    X[a, s] = 0.0
-                for b in range(c):
-                    cab = w[p] * C[p, a, b]
-                    if cab != 0.0:
-                        for s in range(m):
-                            X[a, s] += cab * D[p, b, s]
-            for a in range(c):
-                for r in range(m):
-                    t = Dt[p, a, r]
-                    if t != 0.0:
-                        for s in range(m):
-                            K[r, s] += t * X[a, s]
+        for gi in range(blk * n // nblocks, (blk + 1) * n // nblocks):
+            _group_matrix(groups[gi], D, Dt, w, C, group, m, out[gi], X)
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
@@ -113,26 +124,7 @@ def local_matrix(op, C: np.ndarray, groups: np.ndarray | None) -> np.ndarray:
 def _long_row_group(g, D, Dt, w, C, group, length, node_pos, base, second, data, K, X):
     """Group g's local matrix over its unpadded row (2 length[g] DOFs), added at the CSR
     positions of its node pairs: (2I + a, 2J + b) -> (base, second)[a][pair(I, J)] + b."""
-    c = D.shape[1]
-    mm = 2 * length[g]
-    for r in range(mm):
-        for s in range(mm):
-            K[r, s] = 0.0
-    for p in range(g * group, (g + 1) * group):
-        for a in range(c):
-            for s in range(mm):
-                X[a, s] = 0.0
-            for b in range(c):
-                cab = w[p] * C[p, a, b]
-                if cab != 0.0:
-                    for s in range(mm):
-                        X[a, s] += cab * D[p, b, s]
-        for a in range(c):
-            for r in range(mm):
-                t = Dt[p, a, r]
-                if t != 0.0:
-                    for s in range(mm):
-                        K[r, s] += t * X[a, s]
+    _group_matrix(g, D, Dt, w, C, group, 2 * length[g], K, X)
     for i in range(length[g]):
         for j in range(length[g]):
             pair = node_pos[g, i, j]
