@@ -17,6 +17,7 @@ STATE = ("F", "be", "eps_v_p", "tau", "rho_rel")
 
 def pair(monkeypatch, make):
     """The same material twice: compiled, and with FOAMFE_KERNELS=numpy."""
+    monkeypatch.delenv("FOAMFE_KERNELS", raising=False)
     compiled = make()
     assert compiled._kernel is not None
     monkeypatch.setenv("FOAMFE_KERNELS", "numpy")

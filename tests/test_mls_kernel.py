@@ -32,6 +32,7 @@ def _batch(rng, G=40, g=7, k=30):
 @pytest.mark.parametrize("gradients", [True, False])
 def test_compiled_equals_numpy(monkeypatch, weight, degree, gradients):
     xp, xn, rn, valid = _batch(np.random.default_rng(degree))
+    monkeypatch.delenv("FOAMFE_KERNELS", raising=False)
     a = mls_shape(xp, xn, rn, valid, degree, weight, gradients=gradients)
     monkeypatch.setenv("FOAMFE_KERNELS", "numpy")
     b = mls_shape(xp, xn, rn, valid, degree, weight, gradients=gradients)
