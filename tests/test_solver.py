@@ -14,12 +14,22 @@ from foamfe.solver import Solver
 CASE = Path(__file__).resolve().parents[1] / "cases" / "verify" / "homogeneous_compression.toml"
 
 
-def _run(tangent_every: int):
+def _solver(steps: int, setting: str) -> Solver:
+    """The homogeneous compression, tight tolerances, fixed steps, one solver setting."""
     case = load_case(CASE, overrides=["contact.tol_gap=1e-7", "loading.adaptive=false",
-                                      "loading.steps=80", "solver.tol=1e-9",
-                                      f"solver.tangent_every={tangent_every}"])
-    solver = Solver(build_problem(case, fem_discretization(build_mesh(case)),
-                                  build_material(case)), solver_settings(case))
+                                      f"loading.steps={steps}", "solver.tol=1e-9", setting])
+    return Solver(build_problem(case, fem_discretization(build_mesh(case)),
+                                build_material(case)), solver_settings(case))
+
+
+def _forces(solver: Solver) -> list[float]:
+    status, reason = solver.run()
+    assert status == "finished", reason
+    return [r.force for r in solver.history]
+
+
+def _run(tangent_every: int):
+    solver = _solver(80, f"solver.tangent_every={tangent_every}")
     calls = {"solve": 0, "resolve": 0}
     for name in calls:
         original = getattr(solver.linear, name)
@@ -28,9 +38,7 @@ def _run(tangent_every: int):
             calls[_name] += 1
             return _original(*args, **kwargs)
         setattr(solver.linear, name, counted)
-    status, reason = solver.run()
-    assert status == "finished", reason
-    return [r.force for r in solver.history], calls
+    return _forces(solver), calls
 
 
 def test_modified_newton_reaches_the_same_answer_with_fewer_factorizations():
@@ -47,14 +55,8 @@ def test_krylov_reuse_reaches_the_same_answer_with_fewer_factorizations():
     """Krylov solves preconditioned by kept factors replace most factorizations; every
     step still converges to |R|/ref <= 1e-9, so the forces agree to 1e-7."""
     def run(reuse: int):
-        case = load_case(CASE, overrides=["contact.tol_gap=1e-7", "loading.adaptive=false",
-                                          "loading.steps=40", "solver.tol=1e-9",
-                                          f"solver.krylov_reuse={reuse}"])
-        solver = Solver(build_problem(case, fem_discretization(build_mesh(case)),
-                                      build_material(case)), solver_settings(case))
-        status, reason = solver.run()
-        assert status == "finished", reason
-        return [r.force for r in solver.history], solver.linear.stats
+        solver = _solver(40, f"solver.krylov_reuse={reuse}")
+        return _forces(solver), solver.linear.stats
 
     full, full_stats = run(0)
     reused, stats = run(6)
