@@ -51,8 +51,9 @@ def _new_pardiso_solver(mtype: int):
 
 
 #: pardiso's iparm (1-based): fill-in reducing ordering (0 minimum degree, 2 or 3 nested
-#: dissection), factorization Mflop reported by the analysis
-ORDERING, FLOPS = 2, 19
+#: dissection), maximum iterative refinement steps, factorization Mflop reported by the
+#: analysis
+ORDERING, REFINEMENT, FLOPS = 2, 8, 19
 
 
 def _analysed_solver(K: sp.csr_matrix):
@@ -69,6 +70,11 @@ def _analysed_solver(K: sp.csr_matrix):
     (structurally symmetric, every tangent here: node pairs both ways) skips the
     weighted matching of the general type 11 (13-43 % faster); type 1 on a
     non-symmetric pattern is undefined (pardiso crashed).
+
+    Iterative refinement is left to pardiso's automatic rule (iparm(8) = 0: two steps
+    only after perturbed pivots) instead of its default of two steps on every solve,
+    which took 26 % of the EFG indentation's factorization and solve (0.172 -> 0.127 s)
+    without lowering |K x - b| (2e-11 either way).
     """
     mtype = 1 if structurally_symmetric(K) else 11
     nested = _analyse(_new_pardiso_solver(mtype), K)
@@ -80,6 +86,7 @@ def _analysed_solver(K: sp.csr_matrix):
     keep, drop = ((minimum, nested) if minimum.get_iparm(FLOPS) < nested.get_iparm(FLOPS)
                   else (nested, minimum))
     drop.free_memory(everything=True)
+    keep.set_iparm(REFINEMENT, 0)
     return keep
 
 
