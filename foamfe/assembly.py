@@ -420,9 +420,14 @@ class Assembly:
             if not blocks:
                 self._add(data, pairs, (name, None), op.local_matrix(C, groups), groups)
                 continue
-            plan = self._long_row_plan(name) if groups is None else None
+            plan = self._long_row_plan(name)
             if plan is not None:
                 length, node_pos, halves, interface = plan
+                if groups is not None:  # (contact: the groups touching an obstacle)
+                    active = np.zeros(len(op.dofs), dtype=bool)
+                    active[groups] = True
+                    halves = tuple(h[active[h]] for h in halves)
+                    interface = interface[active[interface]]
                 op._compiled.long_rows(op.D, op.D_test, op.points.weight,
                                        np.ascontiguousarray(C), op.group, length, node_pos,
                                        self._pair_pos[0], self._pair_pos[2], halves,

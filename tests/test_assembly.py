@@ -59,7 +59,7 @@ def paths(request, monkeypatch):
     product, or bincount for maps too large to keep as a matrix), for blocks wide and
     narrow row-width classes (padded rows then fall into up to 5 classes), and the
     compiled kernels of both layouts (:mod:`foamfe.assembly_kernel`; for long rows the
-    two-halves-and-interface split, here with the inactive groups' numpy path beside it)."""
+    two-halves-and-interface split, of all groups or of the active ones only)."""
     if request.param[3:] == ("compiled",):
         pytest.importorskip("numba")
         monkeypatch.delenv("FOAMFE_KERNELS", raising=False)
