@@ -36,6 +36,7 @@ class SolverSettings:
     min_step: float = 1e-6      # smallest increment of t before the run stops
     growth: float = 1.5         # increment growth after an easy step
     cutback: float = 0.5        # increment factor after a failed step
+    max_increment: float = 1.0  # largest increment of t
     easy_iterations: int = 5    # a step that needed at most this many iterations is easy
     tol: float = 1e-6           # residual norm relative to the reaction norm
     max_iter: int = 25
@@ -430,7 +431,8 @@ class Solver:
             if self.step >= s.max_steps:
                 return "stopped", f"max_steps = {s.max_steps} reached at t = {self.t:.6g}"
             next_out = outputs[np.searchsorted(outputs, self.t + 1e-12)]
-            dt = min(self.dt, next_out - self.t)
+            planned = min(self.dt, s.max_increment)
+            dt = min(planned, next_out - self.t)
             t_new = next_out if abs(self.t + dt - next_out) < 1e-12 else self.t + dt
             try:
                 u, upd, f_int, its, res = self._try_step(t_new, dt)
@@ -465,7 +467,12 @@ class Solver:
             if callback:
                 callback(rec)
             self._adapt_stabilization(easy=its <= s.easy_iterations)
-            if s.adaptive and its <= s.easy_iterations:
+            if s.adaptive and dt < planned:
+                # shortened to land on an output time: the next step resumes the planned
+                # increment, so the step sequence (and, through the step-size error,
+                # the answer) depends little on the number of outputs
+                self.dt = planned
+            elif s.adaptive and its <= s.easy_iterations:
                 self.dt = dt * s.growth
             elif s.adaptive:
                 self.dt = dt

@@ -81,8 +81,8 @@ def test_defaults_of_a_minimal_case():
     assert c.material.p_c_min_fraction == 0.05
     assert c.material.relaxation_time == 0.0  # rate-independent, as in SPEC.md
     assert (c.loading.steps, c.loading.adaptive, c.loading.outputs, c.loading.max_steps,
-            c.loading.min_step, c.loading.growth, c.loading.cutback) == \
-        (20, True, 10, 2000, 1e-6, 1.5, 0.5)
+            c.loading.min_step, c.loading.growth, c.loading.cutback,
+            c.loading.max_increment) == (20, True, 10, 2000, 1e-6, 1.5, 0.5, 1.0)
     assert (c.solver.tol, c.solver.max_iter, c.solver.linear_solver, c.solver.line_search) == \
         (1e-6, 25, "auto", True)
     assert (c.contact.penalty_normal, c.contact.penalty_tangential, c.contact.tol_gap,
@@ -219,6 +219,8 @@ def test_loading_cross_checks():
     assert error_of(MINIMAL + "[loading]\nsteps = 50\nmax_steps = 10\n").field == "loading.max_steps"
     assert error_of(MINIMAL + "[loading]\nsteps = 50\nmin_step = 0.1\n").field == "loading.min_step"
     assert error_of(MINIMAL + "[loading]\ncutback = 1\n").field == "loading.cutback"
+    assert error_of(MINIMAL + "[loading]\nmax_increment = 0\n").field == "loading.max_increment"
+    assert error_of(MINIMAL + "[loading]\nmax_increment = 1e-7\n").field == "loading.min_step"
 
 
 def test_auto_or_number():

@@ -39,22 +39,26 @@ COARSE = {"uniaxial_compression": ["mesh.size=12.5"], "cone_slice": ["mesh.size=
 
 #: FEM-EFG agreement on the coarse meshes: (fraction of the stroke, relative tolerance).
 #: uniaxial: homogeneous, both reproduce the semi-analytic curve (measured 5e-6);
-#: cone slice: up to half the stroke (measured 0.54 % at 3 x 6 cells, falling to 0.03 %
+#: cone slice: up to half the stroke (measured 0.50 % at 3 x 6 cells, falling to 0.03 %
 #: on the default mesh, CONVERGENCE.md); beyond it the wall folds and the coarse
 #: meshes differ by 8 %.
 #: indentation: the punch (radius 10) spans one 10 mm cell; FEM's final force falls by
-#: 8 % from this mesh to the default one (159.2 -> 147.0 N), so a FEM-EFG gap of that
-#: order is discretization error (measured: -5.0 %; tolerance 6 %).
+#: 8 % from this mesh to the default one (160.6 -> 147.4 N), so a FEM-EFG gap of that
+#: order is discretization error (measured: -5.05 %; tolerance 6 %).
 AGREEMENT = {"uniaxial_compression": (1.0, 1e-4), "cone_slice": (0.5, 0.01),
              "indentation": (1.0, 0.06)}
 
-#: final force (N) of each coarse run
-REGRESSION = {("uniaxial_compression", "fem"): 990.3092627817763,
-              ("uniaxial_compression", "efg"): 990.3038489392736,
-              ("cone_slice", "fem"): 2039.8676060548296,
-              ("cone_slice", "efg"): 1867.7964812395128,
-              ("indentation", "fem"): 159.16667263368433,
-              ("indentation", "efg"): 151.16368166095094}
+#: final force (N) of each coarse run. Last moved by the stepping change that resumes
+#: the planned increment after an output and caps it (``loading.max_increment = 0.02``
+#: in the cone and indentation cases): a different step sequence, so FEM moved by +0.12,
+#: +1.9 and +0.9 % (the coarse uniaxial FEM now 1e-5 from its 1000-step value 991.44,
+#: the cone's from -5.5 % to -3.6 % of its 2157.8).
+REGRESSION = {("uniaxial_compression", "fem"): 991.4528706101817,
+              ("uniaxial_compression", "efg"): 991.4475327856833,
+              ("cone_slice", "fem"): 2079.618998357545,
+              ("cone_slice", "efg"): 1847.3646981168254,
+              ("indentation", "fem"): 160.5533323370769,
+              ("indentation", "efg"): 152.4460585971105}
 REGRESSION_RTOL = 1e-5
 
 

@@ -64,3 +64,21 @@ def test_krylov_reuse_reaches_the_same_answer_with_fewer_factorizations():
     assert stats["krylov_solves"] > 0
     assert stats["factorizations"] < full_stats["factorizations"] / 2
     assert reused == pytest.approx(full, rel=1e-7)
+
+
+def test_adaptive_increments_respect_the_cap_and_resume_after_outputs():
+    """Adaptive stepping grows the increment up to ``loading.max_increment``; a step
+    shortened to land on an output time does not shrink the next one."""
+    case = load_case(CASE, overrides=["loading.steps=20", "loading.outputs=3",
+                                      "loading.max_increment=0.15"])
+    solver = Solver(build_problem(case, fem_discretization(build_mesh(case)),
+                                  build_material(case)), solver_settings(case))
+    _forces(solver)
+    dts = [r.dt for r in solver.history]
+    assert max(dts) == pytest.approx(0.15)
+    assert all(dt <= 0.15 + 1e-12 for dt in dts)
+    shortened = [i for i in range(1, len(dts) - 1)
+                 if solver.history[i].output and dts[i] < dts[i - 1]]
+    assert shortened  # the outputs at t = 1/3, 2/3 cut steps short here (to 0.004, 0.033)
+    for i in shortened:
+        assert dts[i + 1] >= dts[i - 1]  # the next resumes the planned size (0.15)

@@ -294,6 +294,9 @@ LOADING_KEYS = {
                                                   "<= 1/steps"),
     "growth": Key(Number(ge=1.0), 1.5, "increment growth factor after easy convergence"),
     "cutback": Key(Number(gt=0.0, lt=1.0), 0.5, "increment factor after a failure"),
+    "max_increment": Key(Number(gt=0.0, le=1.0), 1.0, "largest increment of t (1: no "
+                         "limit); bounds the step-size error of the path-dependent "
+                         "plasticity and friction"),
 }
 
 
@@ -308,6 +311,7 @@ class Loading:
     min_step: float = 1e-6
     growth: float = 1.5
     cutback: float = 0.5
+    max_increment: float = 1.0
 
 
 SOLVER_KEYS = {

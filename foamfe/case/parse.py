@@ -147,6 +147,9 @@ def parse_case(text_or_dict: str | dict, source: str = "<string>", *,
     if loading.min_step > 1.0 / loading.steps:
         raise ctx.fail("loading.min_step", f"{loading.min_step:g} > 1/steps = "
                        f"{1.0 / loading.steps:g}", "min_step <= 1/steps")
+    if loading.min_step > loading.max_increment:
+        raise ctx.fail("loading.min_step", f"{loading.min_step:g} > max_increment = "
+                       f"{loading.max_increment:g}", "min_step <= max_increment")
     return m.Case(
         case=info, geometry=geometry, mesh=mesh, material=material, boundary=boundary,
         obstacle=obstacle, loading=loading,
