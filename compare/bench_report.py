@@ -132,12 +132,15 @@ def write_markdown(res: dict, path: Path) -> Path:
               f"(supports, neighbour search, MLS at volume and boundary points and, for "
               f"output, at the nodes, checks; best of 5; "
               f"{thr['efg_shape'].get('dofs')} DOFs, {thr['efg_shape'].get('points')} points; "
-              "goal 2e5 points/s).", ""]
+              "goal 2e5 points/s; the last row adds the variationally consistent test "
+              "gradients, the cases' default integration).", ""]
         L += _table(["quantity", "points/s"],
                     [["material, all elastic", thr["material_points_per_s_elastic"]],
                      ["material, all plastic", thr["material_points_per_s_plastic"]],
                      ["EFG set-up (wall)", thr["efg_shape_points_per_s"]],
-                     ["EFG set-up (CPU)", thr["efg_shape"]["points"] / thr["efg_shape"]["cpu_seconds"]]])
+                     ["EFG set-up (CPU)", thr["efg_shape"]["points"] / thr["efg_shape"]["cpu_seconds"]],
+                     ["EFG set-up with the VCI test gradients (the case default; wall)",
+                      thr["efg_shape"].get("vci_points_per_second", float("nan"))]])
 
     sc = res.get("scaling", {})
     if sc and "error" not in sc:

@@ -28,18 +28,27 @@ def setup_report(mesh: Mesh6, basis: str = "quadratic", support_factor: float = 
     shared machine),
     ``points`` (volume + boundary integration points), ``points_per_second``,
     ``evaluations_per_second`` (also counting the MLS evaluations at the nodes),
-    and the :func:`support_statistics` of the volume points.
+    ``vci_seconds`` and ``vci_points_per_second`` (the same set-up with the variationally
+    consistent test gradients of the case default ``integration = "vci"``), and the
+    :func:`support_statistics` of the volume points.
     """
-    best = cpu = float("inf")
-    for _ in range(max(1, repeat)):
-        t0, c0 = time.perf_counter(), time.process_time()
-        disc = efg_discretization(mesh, basis=basis, support_factor=support_factor)
-        best = min(best, time.perf_counter() - t0)
-        cpu = min(cpu, time.process_time() - c0)
+    def timed(integration: str):
+        best = cpu = float("inf")
+        for _ in range(max(1, repeat)):
+            t0, c0 = time.perf_counter(), time.process_time()
+            disc = efg_discretization(mesh, basis=basis, support_factor=support_factor,
+                                      integration=integration)
+            best = min(best, time.perf_counter() - t0)
+            cpu = min(cpu, time.process_time() - c0)
+        return disc, best, cpu
+
+    disc, best, cpu = timed("gauss")
+    _, vci, _ = timed("vci")
     points = disc.volume.size + sum(b.size for b in disc.boundary.values())
     out = {"seconds": best, "cpu_seconds": cpu, "points": points,
            "points_per_second": points / best,
            "evaluations_per_second": (points + disc.nnodes) / best,
+           "vci_seconds": vci, "vci_points_per_second": points / vci,
            "dofs": disc.ndofs}
     out.update(support_statistics(disc))
     out["points"] = points

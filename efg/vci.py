@@ -26,13 +26,23 @@ gradients stay the MLS ones, so F reproduces homogeneous deformations exactly
 not make either accurate for non-polynomial fields, so the optimal Lamé rate needs finer
 rules as well (``efg_discretization(cell_points=63, edge_points=12)``), above all on the
 edges that carry a traction.
+
+The volume sums and the corrections run compiled when numba is there
+(:mod:`efg.vci_kernel`, switched by :mod:`foamfe.kernels`); the numpy code below is the
+reference.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
+from foamfe.kernels import compiled_module
 from foamfe.points import PointSet
+
+
+def _exponents(order: int) -> list[tuple[int, int]]:
+    """(a, b) of the test monomials :math:`\\xi^a \\eta^b`, a + b <= ``order``."""
+    return [(d - b, b) for d in range(order + 1) for b in range(d + 1)]
 
 
 def _entries(points: PointSet, nodes: np.ndarray, radii: np.ndarray, order: int):
@@ -43,7 +53,7 @@ def _entries(points: PointSet, nodes: np.ndarray, radii: np.ndarray, order: int)
     h = radii[node]
     xi = (points.R[pid] - nodes[node, 0]) / h
     eta = (points.Z[pid] - nodes[node, 1]) / h
-    ex = [(d - b, b) for d in range(order + 1) for b in range(d + 1)]
+    ex = _exponents(order)
     q = np.column_stack([xi**a * eta**b for a, b in ex])
     q_R = np.column_stack([a * xi**max(a - 1, 0) * eta**b / h for a, b in ex])
     q_Z = np.column_stack([b * xi**a * eta**max(b - 1, 0) / h for a, b in ex])
@@ -69,14 +79,27 @@ def vci_test_gradients(volume: PointSet, boundary: list[PointSet], nodes: np.nda
     order : degree n >= 0 of the correction monomials (0 constant, 1 linear, 2 quadratic).
     """
     nn = len(nodes)
-    pid, slot, node, q, q_R, q_Z = _entries(volume, nodes, radii, order)
-    w = volume.weight[pid]
-    N = volume.N[pid, slot]
-    M = _node_sums(node, w[:, None, None] * q[:, :, None] * q[:, None, :], nn)
-    res_R = -_node_sums(node, w[:, None] * ((volume.dN_dR[pid, slot] + N / volume.R[pid])[:, None]
-                                             * q + N[:, None] * q_R), nn)
-    res_Z = -_node_sums(node, w[:, None] * (volume.dN_dZ[pid, slot][:, None] * q
-                                             + N[:, None] * q_Z), nn)
+    compiled = compiled_module("efg.vci_kernel")
+    ea, eb = (np.array(e, dtype=np.int64) for e in zip(*_exponents(order)))
+    nq = len(ea)
+    if compiled is not None:
+        M, res_R, res_Z = np.zeros((nn, nq, nq)), np.zeros((nn, nq)), np.zeros((nn, nq))
+        compiled.volume_sums(volume.R, volume.Z, volume.weight, volume.nodes, volume.N,
+                             volume.dN_dR, volume.dN_dZ, nodes, radii, ea, eb, M, res_R,
+                             res_Z)
+    else:
+        pid, slot, node, q, q_R, q_Z = _entries(volume, nodes, radii, order)
+        w = volume.weight[pid]
+        N = volume.N[pid, slot]
+        wq = w[:, None] * q
+        per_entry = np.concatenate([  # M, then the volume parts of res_R and res_Z
+            (wq[:, :, None] * q[:, None, :]).reshape(-1, nq * nq),
+            -(wq * (volume.dN_dR[pid, slot] + N / volume.R[pid])[:, None]
+              + (w * N)[:, None] * q_R),
+            -(wq * volume.dN_dZ[pid, slot][:, None] + (w * N)[:, None] * q_Z)], axis=1)
+        sums = _node_sums(node, per_entry, nn)
+        M = sums[:, :nq * nq].reshape(nn, nq, nq)
+        res_R, res_Z = sums[:, nq * nq:nq * nq + nq], sums[:, nq * nq + nq:]
     for b in boundary:
         bp, bs, bn, bq, _, _ = _entries(b, nodes, radii, order)
         wb = (b.weight[bp] * b.N[bp, bs])[:, None] * bq
@@ -88,7 +111,11 @@ def vci_test_gradients(volume: PointSet, boundary: list[PointSet], nodes: np.nda
     c_R[ok] = np.linalg.solve(M[ok], res_R[ok][..., None])[..., 0]
     c_Z[ok] = np.linalg.solve(M[ok], res_Z[ok][..., None])[..., 0]
     dR_test, dZ_test = volume.dN_dR.copy(), volume.dN_dZ.copy()
-    dR_test[pid, slot] += np.einsum("eq,eq->e", q, c_R[node])
-    dZ_test[pid, slot] += np.einsum("eq,eq->e", q, c_Z[node])
+    if compiled is not None:
+        compiled.corrected_gradients(volume.R, volume.Z, volume.nodes, volume.N, nodes, radii,
+                                     ea, eb, c_R, c_Z, dR_test, dZ_test)
+    else:
+        dR_test[pid, slot] += np.einsum("eq,eq->e", q, c_R[node])
+        dZ_test[pid, slot] += np.einsum("eq,eq->e", q, c_Z[node])
     return PointSet(volume.R, volume.Z, volume.weight, volume.nodes, volume.N, volume.dN_dR,
                     volume.dN_dZ, volume.cell, volume.group, volume.normal, dR_test, dZ_test)
