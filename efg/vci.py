@@ -91,15 +91,11 @@ def vci_test_gradients(volume: PointSet, boundary: list[PointSet], nodes: np.nda
         pid, slot, node, q, q_R, q_Z = _entries(volume, nodes, radii, order)
         w = volume.weight[pid]
         N = volume.N[pid, slot]
-        wq = w[:, None] * q
-        per_entry = np.concatenate([  # M, then the volume parts of res_R and res_Z
-            (wq[:, :, None] * q[:, None, :]).reshape(-1, nq * nq),
-            -(wq * (volume.dN_dR[pid, slot] + N / volume.R[pid])[:, None]
-              + (w * N)[:, None] * q_R),
-            -(wq * volume.dN_dZ[pid, slot][:, None] + (w * N)[:, None] * q_Z)], axis=1)
-        sums = _node_sums(node, per_entry, nn)
-        M = sums[:, :nq * nq].reshape(nn, nq, nq)
-        res_R, res_Z = sums[:, nq * nq:nq * nq + nq], sums[:, nq * nq + nq:]
+        M = _node_sums(node, w[:, None, None] * q[:, :, None] * q[:, None, :], nn)
+        res_R = -_node_sums(node, w[:, None] * ((volume.dN_dR[pid, slot] + N / volume.R[pid])
+                                                 [:, None] * q + N[:, None] * q_R), nn)
+        res_Z = -_node_sums(node, w[:, None] * (volume.dN_dZ[pid, slot][:, None] * q
+                                                 + N[:, None] * q_Z), nn)
     for b in boundary:
         bp, bs, bn, bq, _, _ = _entries(b, nodes, radii, order)
         wb = (b.weight[bp] * b.N[bp, bs])[:, None] * bq
