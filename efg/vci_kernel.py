@@ -33,12 +33,18 @@ def _monomials(xi, eta, h, ea, eb, q, q_R, q_Z, xp, ep):
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
+def _scratch(ea, eb):
+    """Work arrays of :func:`_monomials`: q, q_R, q_Z (nq,) and the powers xp, ep."""
+    nq, npow = ea.shape[0], max(ea.max(), eb.max()) + 1
+    return np.empty(nq), np.empty(nq), np.empty(nq), np.empty(npow), np.empty(npow)
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
 def volume_sums(R, Z, w, rows, N, dN_dR, dN_dZ, nodes, radii, ea, eb, M, res_R, res_Z):
     """M[I] += w q q^T, res_R[I] -= w ((Φ_,R + Φ/R) q + Φ q_,R), res_Z[I] -= w (Φ_,Z q
     + Φ q_,Z) over the entries with N != 0 (the arrays are zeroed by the caller)."""
     nq = ea.shape[0]
-    q, q_R, q_Z = np.empty(nq), np.empty(nq), np.empty(nq)
-    xp, ep = np.empty(ea.max() + eb.max() + 1), np.empty(ea.max() + eb.max() + 1)
+    q, q_R, q_Z, xp, ep = _scratch(ea, eb)
     for p in range(N.shape[0]):
         wp = w[p]
         for j in range(N.shape[1]):
@@ -63,8 +69,7 @@ def volume_sums(R, Z, w, rows, N, dN_dR, dN_dZ, nodes, radii, ea, eb, M, res_R, 
 def corrected_gradients(R, Z, rows, N, nodes, radii, ea, eb, c_R, c_Z, dR_test, dZ_test):
     """dR_test[p, j] += q(x_p) . c_R[I], dZ_test likewise, at the entries with N != 0."""
     nq = ea.shape[0]
-    q, q_R, q_Z = np.empty(nq), np.empty(nq), np.empty(nq)
-    xp, ep = np.empty(ea.max() + eb.max() + 1), np.empty(ea.max() + eb.max() + 1)
+    q, q_R, q_Z, xp, ep = _scratch(ea, eb)
     for p in range(N.shape[0]):
         for j in range(N.shape[1]):
             if N[p, j] == 0.0:
