@@ -105,7 +105,10 @@ class PointOperator:
     def active_groups(self, values: np.ndarray) -> np.ndarray | None:
         """Ids of the groups with a non-zero value, or None when all are (the
         common case for volume points; contact touches few boundary groups)."""
-        nz = np.any(values.reshape(len(self.dofs), -1) != 0, axis=1)
+        v = values.reshape(len(self.dofs), -1)
+        nz = v[:, 0] != 0   # decides almost every volume group: a full scan costs 7 % of K
+        rest = np.flatnonzero(~nz)
+        nz[rest] = np.any(v[rest] != 0, axis=1)
         return None if nz.all() else np.flatnonzero(nz)
 
     def _points(self, groups: np.ndarray | None):

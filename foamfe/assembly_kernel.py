@@ -43,15 +43,58 @@ def _group_matrix(g, D, Dt, w, C, group, mm, K, X):
                         K[r, s] += t * X[a, s]
 
 
+@njit(cache=True, nogil=True, error_model="numpy")
+def _group_matrix_tri6(g, D, Dt, w, C, group, K, X):
+    """:func:`_group_matrix` for c = 5 point quantities on m = 12 local DOFs (F of the
+    six-node triangle), X: (group, 5, 12) scratch. Each row of K is summed over all the
+    group's points in twelve scalars, which the compiler keeps in registers (through an
+    array it loads and stores every term: 1.2x slower, measured)."""
+    for q in range(group):
+        p = g * group + q
+        for a in range(5):
+            for s in range(12):
+                X[q, a, s] = 0.0
+            for b in range(5):
+                cab = w[p] * C[p, a, b]
+                for s in range(12):
+                    X[q, a, s] += cab * D[p, b, s]
+    for r in range(12):
+        k0 = k1 = k2 = k3 = k4 = k5 = k6 = k7 = k8 = k9 = k10 = k11 = 0.0
+        for q in range(group):
+            p = g * group + q
+            for a in range(5):
+                t = Dt[p, a, r]
+                if t != 0.0:
+                    x = X[q, a]
+                    k0 += t * x[0]
+                    k1 += t * x[1]
+                    k2 += t * x[2]
+                    k3 += t * x[3]
+                    k4 += t * x[4]
+                    k5 += t * x[5]
+                    k6 += t * x[6]
+                    k7 += t * x[7]
+                    k8 += t * x[8]
+                    k9 += t * x[9]
+                    k10 += t * x[10]
+                    k11 += t * x[11]
+        K[r, 0], K[r, 1], K[r, 2], K[r, 3], K[r, 4], K[r, 5] = k0, k1, k2, k3, k4, k5
+        K[r, 6], K[r, 7], K[r, 8], K[r, 9], K[r, 10], K[r, 11] = k6, k7, k8, k9, k10, k11
+
+
 @njit(cache=True, nogil=True, parallel=True, error_model="numpy")
 def local_matrices(D, Dt, w, C, group, groups, out):
     """out[i] = sum over the points p of group groups[i] of w_p Dt_p^T C_p D_p, (m, m)."""
     c, m = D.shape[1], D.shape[2]
+    tri6 = c == 5 and m == 12
     n, nblocks = len(groups), 64
     for blk in prange(nblocks):
-        X = np.empty((c, m))
+        X = np.empty((group, c, m)) if tri6 else np.empty((1, c, m))
         for gi in range(blk * n // nblocks, (blk + 1) * n // nblocks):
-            _group_matrix(groups[gi], D, Dt, w, C, group, m, out[gi], X)
+            if tri6:
+                _group_matrix_tri6(groups[gi], D, Dt, w, C, group, out[gi], X)
+            else:
+                _group_matrix(groups[gi], D, Dt, w, C, group, m, out[gi], X[0])
 
 
 @njit(cache=True, nogil=True, error_model="numpy")

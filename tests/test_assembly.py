@@ -87,11 +87,13 @@ def test_width_classes_cover_every_group_and_skip_only_padding():
     assert [w for _, w in op.width_classes] == [20]
 
 
+@pytest.mark.parametrize("k", [6, 9], ids=["tri6-rows", "rows-of-9"])
 @pytest.mark.parametrize("pad", [False, True])
-def test_matrix_and_pattern_match_coo_reference(pad, paths):
+def test_matrix_and_pattern_match_coo_reference(pad, k, paths):
+    """(k = 6: the compiled kernel's six-node-triangle specialization.)"""
     rng = np.random.default_rng(3)
     nnodes = 40
-    vol = _point_set(rng, nnodes, groups=25, group=7, k=9, pad=pad)
+    vol = _point_set(rng, nnodes, groups=25, group=7, k=k, pad=pad)
     edge = _point_set(rng, nnodes, groups=6, group=3, k=5, pad=pad)
     ops = {"volume": PointOperator.deformation_gradient(vol),
            "edge": PointOperator.displacement(edge)}
@@ -119,6 +121,7 @@ def test_matrix_skips_inactive_groups_and_vector_matches(paths):
     ops = {"edge": PointOperator.displacement(edge)}
     C = rng.standard_normal((edge.size, 2, 2))
     C[: 3 * 5] = 0.0                     # the first five groups inactive (no contact)
+    C[3 * 5, 0, 0] = 0.0                 # the sixth active from its second entry on
     a = Assembly(2 * nnodes, ops)
     ref = _reference(2 * nnodes, ops, {"edge": C})
     assert np.allclose(a.matrix({"edge": C}).toarray(), ref.toarray(), rtol=1e-13, atol=1e-14)
