@@ -9,6 +9,7 @@ import logging
 import os
 import re
 import shutil
+import subprocess
 import sys
 from pathlib import Path
 
@@ -94,15 +95,21 @@ def test_local_pool_limits_numeric_threads_and_task_count():
 
 def run_alone(tmp: Path, combo_values: dict) -> dict:
     """Run one combination by itself, without the sweep code: the case file with the
-    mesh size written in, the support factor by --set, run_method in this process."""
-    from compare.run import run_method
-
+    mesh size written in, the support factor by --set, run_method in a fresh process
+    with the workers' thread limit. (The same process would not do: the threaded
+    libraries, pardiso's LU for one, round differently once another runtime, such as
+    numba's OpenMP layer after a compiled kernel ran, is loaded: 1e-14 in the force.)"""
     size, factor = combo_values["mesh.size"], combo_values["efg.support_factor"]
     path = tmp / f"case_{size}.toml"
     path.write_text(HOMOGENEOUS.read_text().replace("divisions = [3, 6]", f"size = {size}"))
-    case = load_case(path, [f"efg.support_factor={factor}"])
     name = f"mesh.size={size}__efg.support_factor={factor}"
-    run_method(case, "efg", build_mesh(case), tmp / "alone" / name, quiet=True)
+    script = ("import sys; from pathlib import Path; from foamfe.case import load_case, "
+              "build_mesh; from compare.run import run_method; "
+              "case = load_case(sys.argv[1], [sys.argv[2]]); "
+              "run_method(case, 'efg', build_mesh(case), Path(sys.argv[3]), quiet=True)")
+    env = {**os.environ, **{v: "1" for v in THREAD_VARIABLES}}
+    subprocess.run([sys.executable, "-c", script, str(path), f"efg.support_factor={factor}",
+                    str(tmp / "alone" / name)], env=env, check=True, timeout=600)
     return read_run(tmp / "alone" / name, "efg")
 
 
@@ -208,7 +215,9 @@ def test_dask_local_cluster_gives_the_same_table(local_sweep, tmp_path):
     from distributed import LocalCluster
 
     src, _ = local_sweep
-    with LocalCluster(n_workers=2, threads_per_worker=1, processes=False,
+    # worker processes, as the local pool's: threads of this one round as its loaded
+    # runtimes do (see run_alone)
+    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
                       dashboard_address=None) as cluster:
         rows = run_sweep(HOMOGENEOUS, VARY, methods=["efg"], out=tmp_path / "dask",
                          scheduler=cluster.scheduler_address, quiet=True)
