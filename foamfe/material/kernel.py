@@ -97,6 +97,7 @@ def solve_local(p_tr, q_tr, K, G, eps_n, pc_n, model, law):
     else:
         root = (p_tr + pt) * (p_tr - pc_n) < 0.0
     dl = 0.0
+    at_dl = False   # the values below are already those at dl (the last evaluation)
     if root:
         inside = -(p_tr + pt) * (p_tr - pc_n)
         x = 0.0
@@ -119,14 +120,16 @@ def solve_local(p_tr, q_tr, K, G, eps_n, pc_n, model, law):
                 hi = x
             if abs(r) <= 1e-13 * scale or (math.isfinite(hi) and hi - lo <= 4e-16 * hi) \
                     or not math.isfinite(r):
-                dl = x
+                dl, at_dl = x, True
                 break
             xn = x - r / dr if dr != 0.0 else math.nan
             if not (dr < 0.0 and lo < xn < hi and math.isfinite(xn)):
                 xn = 0.5 * (lo + hi) if math.isfinite(hi) else max(4.0 * x, xs)
             x = xn
             dl = x
-    r, dr, scale, a, g, p, q, ev, pc, H = residual(dl, p_tr, q_tr, K, G, eps_n, model, law)
+    if not at_dl:
+        r, dr, scale, a, g, p, q, ev, pc, H = residual(dl, p_tr, q_tr, K, G, eps_n, model,
+                                                       law)
     ok = root and math.isfinite(r) and abs(r) <= 1e-10 * scale and dl >= 0.0
     return ok, dl, a, g, p, q, ev, pc, H
 
