@@ -42,16 +42,22 @@ class PointOperator:
     offset : (c,) constant part ``y0`` (the identity for F).
     D_test : (n, c, 2k) operator of the test functions if it differs from ``D``
         (Petrov-Galerkin: r = sum w D_test^T s, K = sum w D_test^T C D).
+    rows : for the deformation gradient on six-node rows, its distinct rows (dN/dR,
+        dN/dZ, N/R) as (n, 3, 6) arrays of the trial and of the test functions: D holds
+        each twice among zeros, and the compiled kernels read these instead (a third of
+        the memory traffic).
     """
 
     def __init__(self, points: PointSet, D: np.ndarray, offset: np.ndarray | None = None,
-                 D_test: np.ndarray | None = None):
+                 D_test: np.ndarray | None = None,
+                 rows: tuple[np.ndarray, np.ndarray] | None = None):
         self.points = points
         self.D = D
         self.D_test = D if D_test is None else D_test
         self.offset = np.zeros(D.shape[1]) if offset is None else offset
         self.group = points.group
         self.dofs = _local_dofs(points.nodes[:: points.group])  # (ngroups, 2k)
+        self.rows = rows
 
     @functools.cached_property
     def _compiled(self):
@@ -75,13 +81,18 @@ class PointOperator:
             D[:, 1, 0::2] = dN_dZ
             D[:, 2, 1::2] = dN_dR
             D[:, 3, 1::2] = dN_dZ
-            D[:, 4, 0::2] = points.N / points.R[:, None]
+            D[:, 4, 0::2] = n_R
             return D
 
-        D_test = None
-        if points.dN_dR_test is not None:
-            D_test = operator(points.dN_dR_test, points.dN_dZ_test)
-        return cls(points, operator(points.dN_dR, points.dN_dZ), _IDENTITY_F, D_test)
+        n_R = points.N / points.R[:, None]
+        test = (points.dN_dR, points.dN_dZ) if points.dN_dR_test is None \
+            else (points.dN_dR_test, points.dN_dZ_test)
+        D_test = None if points.dN_dR_test is None else operator(*test)
+        rows = None
+        if k == 6:  # what the compiled kernels specialize
+            rows = tuple(np.ascontiguousarray(np.stack([dR, dZ, n_R], axis=1))
+                         for dR, dZ in ((points.dN_dR, points.dN_dZ), test))
+        return cls(points, operator(points.dN_dR, points.dN_dZ), _IDENTITY_F, D_test, rows)
 
     @classmethod
     def displacement(cls, points: PointSet) -> "PointOperator":

@@ -44,57 +44,99 @@ def _group_matrix(g, D, Dt, w, C, group, mm, K, X):
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
-def _group_matrix_tri6(g, D, Dt, w, C, group, K, X):
-    """:func:`_group_matrix` for c = 5 point quantities on m = 12 local DOFs (F of the
-    six-node triangle), X: (group, 5, 12) scratch. Each row of K is summed over all the
-    group's points in twelve scalars, which the compiler keeps in registers (through an
-    array it loads and stores every term: 1.2x slower, measured)."""
+def _group_matrix_tri6(g, G, T, w, C, group, K, X):
+    """:func:`_group_matrix` of the deformation gradient on six-node rows from its
+    distinct rows G, T (n, 3, 6) (dN/dR, dN/dZ, N/R of the trial and test functions:
+    F_RR, F_RZ, F_TT act on u_r with them, F_ZR, F_ZZ on u_z with the first two),
+    X: (group, 5, 12) scratch. The same sums in the same order as from D, a third of
+    the memory read; each row of K is summed over the group's points in twelve
+    scalars, which the compiler keeps in registers (through an array it loads and
+    stores every term: 1.2x slower, measured)."""
     for q in range(group):
         p = g * group + q
         for a in range(5):
-            for s in range(12):
-                X[q, a, s] = 0.0
-            for b in range(5):
-                cab = w[p] * C[p, a, b]
-                for s in range(12):
-                    X[q, a, s] += cab * D[p, b, s]
+            c0, c1, c2 = w[p] * C[p, a, 0], w[p] * C[p, a, 1], w[p] * C[p, a, 2]
+            c3, c4 = w[p] * C[p, a, 3], w[p] * C[p, a, 4]
+            for i in range(6):
+                X[q, a, 2 * i] = c0 * G[p, 0, i] + c1 * G[p, 1, i] + c4 * G[p, 2, i]
+                X[q, a, 2 * i + 1] = c2 * G[p, 0, i] + c3 * G[p, 1, i]
     for r in range(12):
+        i, d = r // 2, r % 2
         k0 = k1 = k2 = k3 = k4 = k5 = k6 = k7 = k8 = k9 = k10 = k11 = 0.0
         for q in range(group):
             p = g * group + q
-            for a in range(5):
-                t = Dt[p, a, r]
-                if t != 0.0:
-                    x = X[q, a]
-                    k0 += t * x[0]
-                    k1 += t * x[1]
-                    k2 += t * x[2]
-                    k3 += t * x[3]
-                    k4 += t * x[4]
-                    k5 += t * x[5]
-                    k6 += t * x[6]
-                    k7 += t * x[7]
-                    k8 += t * x[8]
-                    k9 += t * x[9]
-                    k10 += t * x[10]
-                    k11 += t * x[11]
+            for j in range(3 - d):   # u_r rows: F_RR, F_RZ, F_TT; u_z rows: F_ZR, F_ZZ
+                t = T[p, j, i]
+                x = X[q, (j if j < 2 else 4) if d == 0 else 2 + j]
+                k0 += t * x[0]
+                k1 += t * x[1]
+                k2 += t * x[2]
+                k3 += t * x[3]
+                k4 += t * x[4]
+                k5 += t * x[5]
+                k6 += t * x[6]
+                k7 += t * x[7]
+                k8 += t * x[8]
+                k9 += t * x[9]
+                k10 += t * x[10]
+                k11 += t * x[11]
         K[r, 0], K[r, 1], K[r, 2], K[r, 3], K[r, 4], K[r, 5] = k0, k1, k2, k3, k4, k5
         K[r, 6], K[r, 7], K[r, 8], K[r, 9], K[r, 10], K[r, 11] = k6, k7, k8, k9, k10, k11
+
+
+@njit(cache=True, nogil=True, parallel=True, error_model="numpy")
+def local_matrices_tri6(G, T, w, C, group, groups, out):
+    """:func:`local_matrices` from the distinct rows (:func:`_group_matrix_tri6`)."""
+    n, nblocks = len(groups), 64
+    for blk in prange(nblocks):
+        X = np.empty((group, 5, 12))
+        for gi in range(blk * n // nblocks, (blk + 1) * n // nblocks):
+            _group_matrix_tri6(groups[gi], G, T, w, C, group, out[gi], X)
+
+
+@njit(cache=True, nogil=True, parallel=True, error_model="numpy")
+def point_values_tri6(G, dofs, group, u, out):
+    """:func:`point_values` of the deformation gradient from its distinct rows G."""
+    for p in prange(G.shape[0]):
+        row = dofs[p // group]
+        f0 = f1 = f2 = f3 = f4 = 0.0
+        for i in range(6):
+            ur, uz = u[row[2 * i]], u[row[2 * i + 1]]
+            f0 += G[p, 0, i] * ur
+            f1 += G[p, 1, i] * ur
+            f2 += G[p, 0, i] * uz
+            f3 += G[p, 1, i] * uz
+            f4 += G[p, 2, i] * ur
+        out[p, 0], out[p, 1], out[p, 2], out[p, 3], out[p, 4] = f0, f1, f2, f3, f4
+
+
+@njit(cache=True, nogil=True, parallel=True, error_model="numpy")
+def local_vectors_tri6(T, w, s, group, groups, out):
+    """:func:`local_vectors` of the deformation gradient from its distinct test rows T."""
+    for gi in prange(len(groups)):
+        g = groups[gi]
+        for r in range(12):
+            out[gi, r] = 0.0
+        for p in range(g * group, (g + 1) * group):
+            s0, s1, s2 = w[p] * s[p, 0], w[p] * s[p, 1], w[p] * s[p, 2]
+            s3, s4 = w[p] * s[p, 3], w[p] * s[p, 4]
+            for i in range(6):
+                out[gi, 2 * i] += T[p, 0, i] * s0
+                out[gi, 2 * i] += T[p, 1, i] * s1
+                out[gi, 2 * i] += T[p, 2, i] * s4
+                out[gi, 2 * i + 1] += T[p, 0, i] * s2
+                out[gi, 2 * i + 1] += T[p, 1, i] * s3
 
 
 @njit(cache=True, nogil=True, parallel=True, error_model="numpy")
 def local_matrices(D, Dt, w, C, group, groups, out):
     """out[i] = sum over the points p of group groups[i] of w_p Dt_p^T C_p D_p, (m, m)."""
     c, m = D.shape[1], D.shape[2]
-    tri6 = c == 5 and m == 12
     n, nblocks = len(groups), 64
     for blk in prange(nblocks):
-        X = np.empty((group, c, m)) if tri6 else np.empty((1, c, m))
+        X = np.empty((c, m))
         for gi in range(blk * n // nblocks, (blk + 1) * n // nblocks):
-            if tri6:
-                _group_matrix_tri6(groups[gi], D, Dt, w, C, group, out[gi], X)
-            else:
-                _group_matrix(groups[gi], D, Dt, w, C, group, m, out[gi], X[0])
+            _group_matrix(groups[gi], D, Dt, w, C, group, m, out[gi], X)
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
@@ -140,7 +182,11 @@ def _groups(op, groups: np.ndarray | None) -> np.ndarray:
 def apply_linear(op, v: np.ndarray) -> np.ndarray:
     """:meth:`PointOperator.apply_linear` computed by :func:`point_values`."""
     out = np.empty(op.D.shape[:2])
-    point_values(op.D, op.dofs, op.group, np.ascontiguousarray(v, dtype=float), out)
+    v = np.ascontiguousarray(v, dtype=float)
+    if op.rows is not None:
+        point_values_tri6(op.rows[0], op.dofs, op.group, v, out)
+    else:
+        point_values(op.D, op.dofs, op.group, v, out)
     return out
 
 
@@ -148,8 +194,11 @@ def local_vector(op, s: np.ndarray, groups: np.ndarray | None) -> np.ndarray:
     """:meth:`PointOperator.local_vector` computed by :func:`local_vectors`."""
     groups = _groups(op, groups)
     out = np.empty((len(groups), op.D.shape[2]))
-    local_vectors(op.D_test, op.points.weight, np.ascontiguousarray(s, dtype=float), op.group,
-                  groups, out)
+    s = np.ascontiguousarray(s, dtype=float)
+    if op.rows is not None:
+        local_vectors_tri6(op.rows[1], op.points.weight, s, op.group, groups, out)
+    else:
+        local_vectors(op.D_test, op.points.weight, s, op.group, groups, out)
     return out
 
 
@@ -158,8 +207,11 @@ def local_matrix(op, C: np.ndarray, groups: np.ndarray | None) -> np.ndarray:
     groups = _groups(op, groups)
     m = op.D.shape[2]
     out = np.empty((len(groups), m, m))
-    local_matrices(op.D, op.D_test, op.points.weight, np.ascontiguousarray(C), op.group, groups,
-                   out)
+    C = np.ascontiguousarray(C)
+    if op.rows is not None:
+        local_matrices_tri6(*op.rows, op.points.weight, C, op.group, groups, out)
+    else:
+        local_matrices(op.D, op.D_test, op.points.weight, C, op.group, groups, out)
     return out
 
 

@@ -112,6 +112,16 @@ def test_matrix_and_pattern_match_coo_reference(pad, k, paths):
     Kc = K.tocoo()
     assert set(zip(Kc.row.tolist(), Kc.col.tolist())) == pairs
     assert np.allclose(K.toarray(), ref.toarray(), rtol=1e-13, atol=1e-13 * abs(ref).max())
+    # the volume's residual and F (with k = 6 the compiled kernels read op.rows, not D)
+    op = ops["volume"]
+    dofs = np.repeat(op.dofs, op.group, axis=0)
+    s = rng.standard_normal((vol.size, 5))
+    f = np.einsum("pca,pc->pa", op.D_test, s * vol.weight[:, None])
+    assert np.allclose(a.vector({"volume": s}), np.bincount(dofs.ravel(), f.ravel(), 2 * nnodes),
+                       rtol=1e-13, atol=1e-13 * abs(f).max())
+    u = rng.standard_normal(2 * nnodes)
+    assert np.allclose(op.apply(u), np.einsum("pcd,pd->pc", op.D, u[dofs]) + op.offset,
+                       rtol=1e-13, atol=1e-13)
 
 
 def test_matrix_skips_inactive_groups_and_vector_matches(paths):
