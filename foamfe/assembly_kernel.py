@@ -8,8 +8,10 @@ zero entries of D (each row of the F operator acts on one displacement direction
 Groups share nodes, so their additions into the CSR data conflict: short (FEM) rows are
 computed over the threads and added in one serial pass; long (EFG) rows, too large to
 buffer, are added as they are computed, by two threads on two halves of the groups that
-share no node, then serially for the groups on the interface. Switched by
-:mod:`foamfe.kernels`; importing this module imports numba.
+share no node, then serially for the groups on the interface. The deformation
+gradient on six-node rows (FEM's TRI6 cells) has kernels of its own, which read its
+three distinct rows (``PointOperator.rows``) instead of D and keep each row of K in
+registers. Switched by :mod:`foamfe.kernels`; importing this module imports numba.
 """
 
 from __future__ import annotations
