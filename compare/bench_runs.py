@@ -42,6 +42,21 @@ def run_solver(case, method: str) -> dict:
     return out
 
 
+_warmed: set[str] = set()
+
+
+def warm_up(*methods: str) -> None:
+    """Run a tiny case once per method and process, untimed: the first run in a process
+    pays for loading the compiled kernels and the solver libraries (measured: FEM's
+    uniaxial case 1.84 s first, 0.57 s after), which would otherwise fall on whichever
+    timed run comes first."""
+    for method in methods:
+        if method not in _warmed:
+            log.info("  warm-up (untimed):")
+            run_solver(load("uniaxial_compression", ["mesh.divisions=[2, 4]"]), method)
+            _warmed.add(method)
+
+
 def strip(run: dict) -> dict:
     """A run without the solver object and the per-step arrays (for bench.json)."""
     return {k: v for k, v in run.items()
@@ -50,6 +65,7 @@ def strip(run: dict) -> dict:
 
 def case_ratios(cases: dict[str, list[str]], efg_overrides: list[str] | None = None) -> dict:
     """EFG/FEM wall-time ratio per case: ``cases`` maps a case name to its overrides."""
+    warm_up("fem", "efg")
     out = {}
     for name, overrides in cases.items():
         case = load(name, overrides)
@@ -74,6 +90,7 @@ def load_stepping(cases: dict[str, list[str]], fine_steps: int, method: str = "f
     Returns per case: adaptive_steps, adaptive_iterations, adaptive_wall, fine_steps,
     fine_wall, adaptive_error_vs_fine = |F_adaptive(1) - F_fine(1)| / |F_fine(1)|.
     """
+    warm_up(method)
     out = {}
     for name, overrides in cases.items():
         adaptive = run_solver(load(name, overrides), method)
@@ -113,6 +130,7 @@ def efg_levers(name: str, overrides: list[str], variants: dict[str, list[str]]) 
     """
     from efg.discretization import support_statistics
 
+    warm_up("fem", "efg")
     fem = run_solver(load(name, overrides), "fem")
     rows = {}
     for label, extra in variants.items():
