@@ -19,7 +19,7 @@ from compare import cli
 from compare.executor import THREAD_VARIABLES, open_executor
 from compare.sweep import (COLUMNS, case_from_text, combinations, parse_vary, read_run,
                            run_sweep, split_values)
-from foamfe.case import CaseError, build_mesh, load_case
+from foamfe.case import CaseError, load_case
 
 ROOT = Path(__file__).resolve().parents[1]
 HOMOGENEOUS = ROOT / "cases" / "verify" / "homogeneous_compression.toml"
