@@ -99,6 +99,7 @@ def test_matrix_and_pattern_match_coo_reference(pad, k, paths):
            "edge": PointOperator.displacement(edge)}
     C = {"volume": rng.standard_normal((vol.size, 5, 5)),   # non-symmetric, as the foam's
          "edge": rng.standard_normal((edge.size, 2, 2))}
+    C["volume"][7:14] = 0.0   # a group of failed points (A = 0): the kernels skip it
     a = Assembly(2 * nnodes, ops)
     K = a.matrix(C)
     ref = _reference(2 * nnodes, ops, C)
