@@ -19,8 +19,8 @@ def solver_settings(case) -> SolverSettings:
     lo, so, co = case.loading, case.solver, case.contact
     return SolverSettings(steps=lo.steps, adaptive=lo.adaptive, outputs=lo.outputs,
                           max_steps=lo.max_steps, min_step=lo.min_step, growth=lo.growth,
-                          cutback=lo.cutback, max_increment=lo.max_increment, tol=so.tol,
-                          max_iter=so.max_iter,
+                          cutback=lo.cutback, max_increment=lo.max_increment,
+                          tol=so.tol, max_iter=so.max_iter,
                           line_search=so.line_search, linear_solver=so.linear_solver,
                           max_augmentations=co.max_augmentations,
                           stabilization_adaptive=so.stabilization_adaptive,
