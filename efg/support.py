@@ -8,8 +8,12 @@ the group (the union of the points' neighbour sets).
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 from scipy.spatial import KDTree
+
+from foamfe.kernels import compiled_module
 
 
 def support_radii(nodes: np.ndarray, cells: np.ndarray, factor: float) -> np.ndarray:
@@ -60,7 +64,8 @@ def group_rows(points: np.ndarray, group: int, nodes: np.ndarray, radii: np.ndar
     group : points per group.
     nodes : (nn, 2) node coordinates; radii : (nn,) support radii.
     search : the :class:`NodeSearch` of these nodes and radii to reuse (built when
-        None).
+        None and needed: with numba the compiled :mod:`efg.support_kernel` searches
+        node by node instead).
 
     Returns
     -------
@@ -72,12 +77,16 @@ def group_rows(points: np.ndarray, group: int, nodes: np.ndarray, radii: np.ndar
     G, nn = len(xg), len(nodes)
     centre = xg.mean(axis=1)
     rho = np.linalg.norm(xg - centre[:, None], axis=-1).max(axis=1)  # (G,)
+    compiled = compiled_module("efg.support_kernel")
+    if compiled is not None:
+        return compiled.group_rows(xg, centre, rho, nodes, radii)
     search = NodeSearch(nodes, radii) if search is None else search
     gid, nid, dist = search.candidates(centre, rho)
-    # exact test where the group's disc straddles the support boundary; one
-    # point slot at a time so that every gather is one-dimensional
+    # exact test where the group's disc straddles the support boundary (the margins
+    # leave every tie to it, as in the compiled search); one point slot at a time so
+    # that every gather is one-dimensional
     ri = radii[nid]
-    keep = dist < ri - rho[gid]
+    keep = dist < (ri - rho[gid]) * (1.0 - 1e-12)
     band = np.flatnonzero(~keep)
     gb, r2 = gid[band], ri[band] ** 2
     nR, nZ = nodes[nid[band], 0], nodes[nid[band], 1]
@@ -126,17 +135,22 @@ class NodeSearch:
     """
 
     def __init__(self, nodes: np.ndarray, radii: np.ndarray, ratio: float = 1.3):
-        self.nodes, self.radii = nodes, radii
-        ids = np.flatnonzero(radii > 0)
-        cls = np.floor(np.log(radii[ids] / radii[ids].min()) / np.log(ratio) + 1e-9)
-        self.classes = []
-        for c in np.unique(cls):
-            sel = ids[cls == c]
-            self.classes.append((sel, KDTree(nodes[sel]), float(radii[sel].max())))
+        self.nodes, self.radii, self.ratio = nodes, radii, ratio
+
+    @functools.cached_property
+    def classes(self) -> list[tuple[np.ndarray, KDTree, float]]:
+        """(node ids, their tree, their largest radius) per class; built on the first
+        query (the compiled search does not need them)."""
+        ids = np.flatnonzero(self.radii > 0)
+        r = self.radii[ids]
+        cls = np.floor(np.log(r / r.min()) / np.log(self.ratio) + 1e-9)
+        return [(ids[cls == c], KDTree(self.nodes[ids[cls == c]]), float(r[cls == c].max()))
+                for c in np.unique(cls)]
 
     def candidates(self, centre: np.ndarray, rho: np.ndarray
                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Pairs (group, node) with :math:`d = \\|c_g - x_I\\| < r_I + \\rho_g`, and d.
+        """Pairs (group, node) with :math:`d = \\|c_g - x_I\\| < r_I + \\rho_g` (up to a
+        relative 1e-12 more), and d.
 
         Parameters
         ----------
@@ -148,6 +162,6 @@ class NodeSearch:
             pairs = tree.sparse_distance_matrix(node_tree, rmax + float(rho.max()),
                                                 output_type="ndarray")
             gid, nid, dist = pairs["i"].astype(np.intp), sel[pairs["j"]], pairs["v"]
-            near = dist < self.radii[nid] + rho[gid]
+            near = dist < (self.radii[nid] + rho[gid]) * (1.0 + 1e-12)
             parts.append((gid[near], nid[near], dist[near]))
         return tuple(np.concatenate(x) for x in zip(*parts))

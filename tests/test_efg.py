@@ -81,20 +81,28 @@ def test_support_radii_brute_force():
     np.testing.assert_allclose(r, 1.5 * ref, rtol=1e-14)
 
 
-@pytest.mark.parametrize("name", ["cylinder", "graded-cylinder"])
+@pytest.mark.parametrize("kernels", ["numpy", "compiled"])
+@pytest.mark.parametrize("name", ["cylinder", "graded-cylinder", "frustum"])
 @pytest.mark.parametrize("factor", [0.8, 1.5, 2.5])
-def test_group_rows_brute_force(name, factor):
+def test_group_rows_brute_force(monkeypatch, kernels, name, factor):
+    """The rows of the cells' points, and of single points at the nodes (where node
+    distances tie with the radii on regular meshes), against all pairs."""
+    if kernels == "compiled":
+        pytest.importorskip("numba")
+        monkeypatch.delenv("FOAMFE_KERNELS", raising=False)
+    else:
+        monkeypatch.setenv("FOAMFE_KERNELS", "numpy")
     mesh = MESHES[name]()
     radii = support_radii(mesh.nodes, mesh.cells, factor)
-    X = volume_points(mesh.nodes, mesh.cells)[0]
-    rows, valid = group_rows(X, 7, mesh.nodes, radii)
-    d = np.linalg.norm(X[:, None] - mesh.nodes[None], axis=-1)  # (n, nn)
-    inside = (d < radii[None]).reshape(-1, 7, len(mesh.nodes)).any(axis=1)
-    for g in range(len(rows)):
-        assert list(rows[g][valid[g]]) == list(np.flatnonzero(inside[g]))
-    assert rows.shape[1] == inside.sum(axis=1).max()
-    # padding repeats the first id of the row
-    np.testing.assert_array_equal(np.where(valid, rows, rows[:, :1]), rows)
+    for X, group in ((volume_points(mesh.nodes, mesh.cells)[0], 7), (mesh.nodes, 1)):
+        rows, valid = group_rows(X, group, mesh.nodes, radii)
+        d2 = ((X[:, None] - mesh.nodes[None]) ** 2).sum(axis=-1)  # (n, nn)
+        inside = (d2 < radii[None] ** 2).reshape(-1, group, len(mesh.nodes)).any(axis=1)
+        for g in range(len(rows)):
+            assert list(rows[g][valid[g]]) == list(np.flatnonzero(inside[g]))
+        assert rows.shape[1] == inside.sum(axis=1).max()
+        # padding repeats the first id of the row
+        np.testing.assert_array_equal(np.where(valid, rows, rows[:, :1]), rows)
 
 
 # ---------------------------------------------------------------- MLS against a reference
