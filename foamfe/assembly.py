@@ -347,10 +347,9 @@ class Assembly:
 
     def _long_row_plan(self, name: str):
         """For the compiled long-row kernel (None: numpy): each group's unpadded row
-        length, its node-pair map (G, k, k), and a split of the groups into two halves
-        by the radius of their centroid whose members share no node with the other
-        half's (so two threads add into the CSR data without conflicts), plus the
-        interface groups that do."""
+        length, its node-pair map (G, k, k), and the order in which two threads add the
+        groups into the CSR data without conflicts (see :func:`_conflict_free_levels`):
+        ``parts`` (the group ids) and ``bounds``."""
         if name not in self._plans:
             self._plans[name] = self._make_long_row_plan(name)
         return self._plans[name]
@@ -366,15 +365,11 @@ class Assembly:
         length = k - pad.sum(axis=1)
         if not np.array_equal(pad, np.arange(k) >= np.maximum(length, 1)[:, None]):
             return None  # padding inside a row
-        R = op.points.R.reshape(G, -1).mean(axis=1)
-        half = R > np.median(R)
-        used = np.zeros((2, (self.ndofs + 1) // 2), dtype=bool)
-        for h in (0, 1):
-            used[h, nodes[(half == h)[:, None] & ~pad]] = True
-        interface = np.any((used[0] & used[1])[nodes] & ~pad, axis=1)
-        halves = tuple(np.flatnonzero((half == h) & ~interface) for h in (0, 1))
+        centre = np.column_stack([op.points.R.reshape(G, -1).mean(axis=1),
+                                  op.points.Z.reshape(G, -1).mean(axis=1)])
+        parts, bounds = _conflict_free_levels(nodes, pad, centre, length.astype(float) ** 2)
         node_pos = np.ascontiguousarray(self._targets[name, None][0].reshape(G, k, k))
-        return length.astype(np.intp), node_pos, halves, np.flatnonzero(interface)
+        return length.astype(np.intp), node_pos, parts, bounds
 
     def _buffer(self, key: tuple) -> np.ndarray:
         """The reused output array of ``local_blocks`` for ``key`` = (name, width class)."""
@@ -436,16 +431,17 @@ class Assembly:
                 continue
             plan = self._long_row_plan(name)
             if plan is not None:
-                length, node_pos, halves, interface = plan
+                length, node_pos, parts, bounds = plan
                 if groups is not None:  # (contact: the groups touching an obstacle)
                     active = np.zeros(len(op.dofs), dtype=bool)
                     active[groups] = True
-                    halves = tuple(h[active[h]] for h in halves)
-                    interface = interface[active[interface]]
+                    keep = active[parts]
+                    parts = parts[keep]
+                    bounds = np.r_[0, np.cumsum(keep)][bounds]
                 op._compiled.long_rows(op.D, op.D_test, op.points.weight,
                                        np.ascontiguousarray(C), op.group, length, node_pos,
-                                       self._pair_pos[0], self._pair_pos[2], halves,
-                                       interface, data)
+                                       self._pair_pos[0], self._pair_pos[2], parts, bounds,
+                                       data)
                 continue
             pairs = np.zeros((4, self.nnz // 4)) if pairs is None else pairs
             if groups is not None:
@@ -458,6 +454,70 @@ class Assembly:
             for p, v in zip(self._pair_pos, pairs):
                 data[p] += v
         return sp.csr_matrix((data, self.indices, self.indptr), shape=(self.ndofs,) * 2)
+
+
+def _conflict_free_levels(nodes: np.ndarray, pad: np.ndarray, centre: np.ndarray,
+                          work: np.ndarray, counts: tuple[int, ...] = (4, 6, 8)
+                          ) -> tuple[np.ndarray, np.ndarray]:
+    """An order of the groups for two threads that never add into the same entries.
+
+    The groups are cut into S stripes of equal work across one axis. Stripes of one
+    parity share no node when a stripe is wider than a row's reach, so the even
+    stripes run first, dealt alternately to the two threads, then the odd ones; the
+    groups that do share a node with another stripe of their parity run last, on one
+    thread. Of S in ``counts`` and both axes the split with the shortest two-thread
+    time (by ``work``) is kept: measured on the EFG cases' tangents, 51-52 % of the
+    one-thread time against 59-73 % for recursive halving and 71 % for one cut with a
+    serial interface; graph colouring loses the cache locality of neighbouring groups
+    (45 % slower on one thread).
+
+    Parameters
+    ----------
+    nodes, pad : (G, k) node ids of the rows and where they are padding.
+    centre : (G, 2) group centres; work : (G,) cost of each group.
+
+    Returns
+    -------
+    parts : the group ids, level by level (half 0, half 1), then the rest, ascending
+    within each; bounds : (2 levels + 2,) positions in ``parts``: level l's halves are
+    ``parts[bounds[2l]:bounds[2l+1]]`` and ``parts[bounds[2l+1]:bounds[2l+2]]``, the
+    rest ``parts[bounds[-2]:bounds[-1]]``.
+    """
+    G, nn = len(nodes), int(nodes.max(initial=0)) + 1
+    best = (work.sum(), None, np.ones(G, dtype=bool))  # (time, stripe, rest): all serial
+    for axis in (0, 1):
+        x = centre[:, axis]
+        order = np.argsort(x, kind="stable")
+        cum = np.cumsum(work[order])
+        for S in counts:
+            if G < S:
+                continue
+            stripe = np.searchsorted(x[order][np.searchsorted(cum, cum[-1] * np.arange(1, S) / S)],
+                                     x)
+            used = np.zeros((S, nn), dtype=bool)
+            for k in range(S):
+                used[k, nodes[stripe == k][~pad[stripe == k]]] = True
+            rest = np.zeros(G, dtype=bool)
+            for parity in (0, 1):
+                clash = used[parity::2].sum(axis=0) > 1
+                rest |= (stripe % 2 == parity) & np.any(clash[nodes] & ~pad, axis=1)
+            thread = (stripe // 2) % 2
+            time = work[rest].sum() + sum(
+                max(work[(stripe % 2 == parity) & (thread == h) & ~rest].sum() for h in (0, 1))
+                for parity in (0, 1))
+            if time < best[0]:
+                best = (time, stripe, rest)
+    _, stripe, rest = best
+    parts, bounds = [], [0]
+    if stripe is not None:
+        thread = (stripe // 2) % 2
+        for parity in (0, 1):
+            for h in (0, 1):
+                parts.append(np.flatnonzero((stripe % 2 == parity) & (thread == h) & ~rest))
+                bounds.append(bounds[-1] + len(parts[-1]))
+    parts.append(np.flatnonzero(rest))
+    bounds.append(bounds[-1] + len(parts[-1]))
+    return np.concatenate(parts).astype(np.intp), np.asarray(bounds, dtype=np.intp)
 
 
 class Assembler:

@@ -233,16 +233,20 @@ def _long_row_group(g, D, Dt, w, C, group, length, node_pos, base, second, data,
 
 
 @njit(cache=True, nogil=True, parallel=True, error_model="numpy")
-def long_rows(D, Dt, w, C, group, length, node_pos, base, second, halves, interface, data):
-    """All groups of long rows into the CSR ``data``: the two ``halves`` (groups that
-    share no node with the other half's) on two threads, then the ``interface`` groups."""
+def long_rows(D, Dt, w, C, group, length, node_pos, base, second, parts, bounds, data):
+    """All groups of long rows into the CSR ``data``, level by level: the two halves of
+    a level (groups that share no node with the other half's) on two threads, then the
+    rest on one (``parts``, ``bounds``: see ``foamfe.assembly._conflict_free_levels``)."""
     c, m = D.shape[1], D.shape[2]
-    for h in prange(2):
-        K = np.empty((m, m))
-        X = np.empty((c, m))
-        for g in halves[h]:
-            _long_row_group(g, D, Dt, w, C, group, length, node_pos, base, second, data, K, X)
+    for level in range((len(bounds) - 2) // 2):
+        for h in prange(2):
+            K = np.empty((m, m))
+            X = np.empty((c, m))
+            for i in range(bounds[2 * level + h], bounds[2 * level + h + 1]):
+                _long_row_group(parts[i], D, Dt, w, C, group, length, node_pos, base,
+                                second, data, K, X)
     K = np.empty((m, m))
     X = np.empty((c, m))
-    for g in interface:
-        _long_row_group(g, D, Dt, w, C, group, length, node_pos, base, second, data, K, X)
+    for i in range(bounds[-2], bounds[-1]):
+        _long_row_group(parts[i], D, Dt, w, C, group, length, node_pos, base, second,
+                        data, K, X)

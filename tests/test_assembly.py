@@ -59,7 +59,7 @@ def paths(request, monkeypatch):
     product, or bincount for maps too large to keep as a matrix), for blocks wide and
     narrow row-width classes (padded rows then fall into up to 5 classes), and the
     compiled kernels of both layouts (:mod:`foamfe.assembly_kernel`; for long rows the
-    two-halves-and-interface split, of all groups or of the active ones only)."""
+    split into conflict-free levels, of all groups or of the active ones only)."""
     if request.param[3:] == ("compiled",):
         pytest.importorskip("numba")
         monkeypatch.delenv("FOAMFE_KERNELS", raising=False)
@@ -158,3 +158,36 @@ def test_local_blocks_are_the_interleaved_local_matrix():
         groups = np.array([1, 3])
         assert np.allclose(o.local_blocks(C, groups), o.local_blocks(C)[:, :, groups],
                            rtol=1e-13, atol=1e-13 * np.abs(Kl).max())
+
+
+def test_long_rows_of_an_efg_mesh_run_in_conflict_free_levels(monkeypatch):
+    """On EFG rows (the cells of a cylinder graded in R) the plan of the compiled long-row kernel
+    lists every group once, never gives the two threads of a level a common node, puts
+    most of the work in levels, and the matrix equals the COO reference, also when a
+    subset of the groups is active (failed points: A = 0)."""
+    pytest.importorskip("numba")
+    monkeypatch.delenv("FOAMFE_KERNELS", raising=False)
+    from efg import efg_discretization
+    from foamfe.geometry import cylinder
+
+    disc = efg_discretization(cylinder(10.0, 20.0, 8, 24, grading_r=0.5))
+    op = PointOperator.deformation_gradient(disc.volume)
+    a = Assembly(disc.ndofs, {"volume": op})
+    length, _, parts, bounds = a._long_row_plan("volume")
+    G = len(op.dofs)
+    assert np.array_equal(np.sort(parts), np.arange(G))
+    nodes = [set((op.dofs[g, 0::2] // 2)[:length[g]].tolist()) for g in range(G)]
+    for level in range((len(bounds) - 2) // 2):
+        halves = [set().union(*(nodes[g] for g in parts[bounds[2 * level + h]:
+                                                         bounds[2 * level + h + 1]]))
+                  for h in (0, 1)]
+        assert halves[0] and halves[1] and not halves[0] & halves[1]
+    work = length.astype(float) ** 2
+    assert work[parts[bounds[-2]:]].sum() < 0.1 * work.sum()
+    rng = np.random.default_rng(7)
+    C = rng.standard_normal((disc.volume.size, 5, 5))
+    for failed in (slice(0, 0), slice(7 * 3, 7 * 40)):
+        C[failed] = 0.0
+        ref = _reference(disc.ndofs, {"volume": op}, {"volume": C})
+        assert np.allclose(a.matrix({"volume": C}).toarray(), ref.toarray(), rtol=1e-13,
+                           atol=1e-13 * abs(ref).max())
