@@ -481,10 +481,12 @@ def _conflict_free_levels(nodes: np.ndarray, pad: np.ndarray, centre: np.ndarray
     parts : the group ids, level by level (half 0, half 1), then the rest, ascending
     within each; bounds : (2 levels + 2,) positions in ``parts``: level l's halves are
     ``parts[bounds[2l]:bounds[2l+1]]`` and ``parts[bounds[2l+1]:bounds[2l+2]]``, the
-    rest ``parts[bounds[-2]:bounds[-1]]``.
+    rest ``parts[bounds[-2]:bounds[-1]]`` (two levels, even and odd stripes; empty
+    when no split has a stripe free of clashes).
     """
     G, nn = len(nodes), int(nodes.max(initial=0)) + 1
-    best = (work.sum(), None, np.ones(G, dtype=bool))  # (time, stripe, rest): all serial
+    # slot of each group: 2 parity + thread in the levels, 4 for the serial rest
+    best_time, best_slot = work.sum(), np.full(G, 4)
     for axis in (0, 1):
         x = centre[:, axis]
         order = np.argsort(x, kind="stable")
@@ -492,32 +494,22 @@ def _conflict_free_levels(nodes: np.ndarray, pad: np.ndarray, centre: np.ndarray
         for S in counts:
             if G < S:
                 continue
-            stripe = np.searchsorted(x[order][np.searchsorted(cum, cum[-1] * np.arange(1, S) / S)],
-                                     x)
+            cuts = x[order][np.searchsorted(cum, cum[-1] * np.arange(1, S) / S)]
+            stripe = np.searchsorted(cuts, x)
             used = np.zeros((S, nn), dtype=bool)
             for k in range(S):
                 used[k, nodes[stripe == k][~pad[stripe == k]]] = True
-            rest = np.zeros(G, dtype=bool)
-            for parity in (0, 1):
+            slot = 2 * (stripe % 2) + (stripe // 2) % 2
+            for parity in (0, 1):  # a node in two stripes of one parity: serial
                 clash = used[parity::2].sum(axis=0) > 1
-                rest |= (stripe % 2 == parity) & np.any(clash[nodes] & ~pad, axis=1)
-            thread = (stripe // 2) % 2
-            time = work[rest].sum() + sum(
-                max(work[(stripe % 2 == parity) & (thread == h) & ~rest].sum() for h in (0, 1))
-                for parity in (0, 1))
-            if time < best[0]:
-                best = (time, stripe, rest)
-    _, stripe, rest = best
-    parts, bounds = [], [0]
-    if stripe is not None:
-        thread = (stripe // 2) % 2
-        for parity in (0, 1):
-            for h in (0, 1):
-                parts.append(np.flatnonzero((stripe % 2 == parity) & (thread == h) & ~rest))
-                bounds.append(bounds[-1] + len(parts[-1]))
-    parts.append(np.flatnonzero(rest))
-    bounds.append(bounds[-1] + len(parts[-1]))
-    return np.concatenate(parts).astype(np.intp), np.asarray(bounds, dtype=np.intp)
+                slot[(stripe % 2 == parity) & np.any(clash[nodes] & ~pad, axis=1)] = 4
+            load = np.bincount(slot, work, minlength=5)
+            time = max(load[0], load[1]) + max(load[2], load[3]) + load[4]
+            if time < best_time:
+                best_time, best_slot = time, slot
+    parts = [np.flatnonzero(best_slot == j) for j in range(5)]
+    bounds = np.r_[0, np.cumsum([len(p) for p in parts])]
+    return np.concatenate(parts).astype(np.intp), bounds.astype(np.intp)
 
 
 class Assembler:
