@@ -5,16 +5,18 @@ The same quantities as the numpy reference, entry by entry over the support entr
 :math:`M_I = \\sum w\\, q q^T` and the volume parts of the integration-constraint
 residuals, then the corrected test gradients
 :math:`\\tilde\\nabla\\Phi_I = \\nabla\\Phi_I + \\sum_\\beta c_{I\\beta}\\, q_\\beta(x)`. The
-sums into the nodes conflict between points, so they run serially: one pass without
-temporaries (the 1.4M support entries of a 26k-DOF cylinder: 0.05 s for the sums and
-0.03 s for the corrections, against 0.64 s for the numpy passes).
+sums into the nodes conflict between points, so each of two threads sums half of the
+points into arrays of its own, one pass without temporaries; the corrections run over
+all threads (the 1.4M support entries of a 26k-DOF cylinder, one thread: 0.05 s for
+the sums and 0.03 s for the corrections, against 0.64 s for the numpy passes; the VCI
+set-up there 1.99e5 -> 2.27e5 points/s on two threads).
 Switched by :mod:`foamfe.kernels`; importing this module imports numba.
 """
 
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
+from numba import njit, prange
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
@@ -40,12 +42,12 @@ def _scratch(ea, eb):
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
-def volume_sums(R, Z, w, rows, N, dN_dR, dN_dZ, nodes, radii, ea, eb, M, res_R, res_Z):
-    """M[I] += w q q^T, res_R[I] -= w ((Φ_,R + Φ/R) q + Φ q_,R), res_Z[I] -= w (Φ_,Z q
-    + Φ q_,Z) over the entries with N != 0 (the arrays are zeroed by the caller)."""
+def _volume_sums(R, Z, w, rows, N, dN_dR, dN_dZ, nodes, radii, ea, eb, M, res_R, res_Z,
+                 start, stop):
+    """The sums of :func:`volume_sums` over the points start <= p < stop."""
     nq = ea.shape[0]
     q, q_R, q_Z, xp, ep = _scratch(ea, eb)
-    for p in range(N.shape[0]):
+    for p in range(start, stop):
         wp = w[p]
         for j in range(N.shape[1]):
             Nv = N[p, j]
@@ -65,23 +67,45 @@ def volume_sums(R, Z, w, rows, N, dN_dR, dN_dZ, nodes, radii, ea, eb, M, res_R, 
                 res_Z[node, a] -= wp * (gZ * q[a] + Nv * q_Z[a])
 
 
-@njit(cache=True, nogil=True, error_model="numpy")
+@njit(cache=True, nogil=True, parallel=True, error_model="numpy")
+def volume_sums(R, Z, w, rows, N, dN_dR, dN_dZ, nodes, radii, ea, eb, M, res_R, res_Z):
+    """M[I] += w q q^T, res_R[I] -= w ((Φ_,R + Φ/R) q + Φ q_,R), res_Z[I] -= w (Φ_,Z q
+    + Φ q_,Z) over the entries with N != 0 (the arrays are zeroed by the caller): the
+    two halves of the points into their own arrays on two threads, then added (the
+    same sums whatever the number of threads)."""
+    n = N.shape[0]
+    M1, res_R1, res_Z1 = np.zeros_like(M), np.zeros_like(res_R), np.zeros_like(res_Z)
+    for h in prange(2):
+        if h == 0:
+            _volume_sums(R, Z, w, rows, N, dN_dR, dN_dZ, nodes, radii, ea, eb, M, res_R,
+                         res_Z, 0, n // 2)
+        else:
+            _volume_sums(R, Z, w, rows, N, dN_dR, dN_dZ, nodes, radii, ea, eb, M1, res_R1,
+                         res_Z1, n // 2, n)
+    M += M1
+    res_R += res_R1
+    res_Z += res_Z1
+
+
+@njit(cache=True, nogil=True, parallel=True, error_model="numpy")
 def corrected_gradients(R, Z, rows, N, nodes, radii, ea, eb, c_R, c_Z, dR_test, dZ_test):
-    """dR_test[p, j] += q(x_p) . c_R[I], dZ_test likewise, at the entries with N != 0."""
-    nq = ea.shape[0]
-    q, q_R, q_Z, xp, ep = _scratch(ea, eb)
-    for p in range(N.shape[0]):
-        for j in range(N.shape[1]):
-            if N[p, j] == 0.0:
-                continue
-            node = rows[p, j]
-            h = radii[node]
-            _monomials((R[p] - nodes[node, 0]) / h, (Z[p] - nodes[node, 1]) / h, h, ea, eb,
-                       q, q_R, q_Z, xp, ep)
-            sR = 0.0
-            sZ = 0.0
-            for a in range(nq):
-                sR += q[a] * c_R[node, a]
-                sZ += q[a] * c_Z[node, a]
-            dR_test[p, j] += sR
-            dZ_test[p, j] += sZ
+    """dR_test[p, j] += q(x_p) . c_R[I], dZ_test likewise, at the entries with N != 0
+    (64 blocks of points over numba's threads)."""
+    nq, n, nblocks = ea.shape[0], N.shape[0], 64
+    for blk in prange(nblocks):
+        q, q_R, q_Z, xp, ep = _scratch(ea, eb)
+        for p in range(blk * n // nblocks, (blk + 1) * n // nblocks):
+            for j in range(N.shape[1]):
+                if N[p, j] == 0.0:
+                    continue
+                node = rows[p, j]
+                h = radii[node]
+                _monomials((R[p] - nodes[node, 0]) / h, (Z[p] - nodes[node, 1]) / h, h, ea,
+                           eb, q, q_R, q_Z, xp, ep)
+                sR = 0.0
+                sZ = 0.0
+                for a in range(nq):
+                    sR += q[a] * c_R[node, a]
+                    sZ += q[a] * c_Z[node, a]
+                dR_test[p, j] += sR
+                dZ_test[p, j] += sZ
