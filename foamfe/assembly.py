@@ -466,10 +466,11 @@ def _conflict_free_levels(nodes: np.ndarray, pad: np.ndarray, centre: np.ndarray
     stripes run first, dealt alternately to the two threads, then the odd ones; the
     groups that do share a node with another stripe of their parity run last, on one
     thread. Of S in ``counts`` and both axes the split with the shortest two-thread
-    time (by ``work``) is kept: measured on the EFG cases' tangents, 51-52 % of the
-    one-thread time against 59-73 % for recursive halving and 71 % for one cut with a
-    serial interface; graph colouring loses the cache locality of neighbouring groups
-    (45 % slower on one thread).
+    time (by ``work``) is kept. By that count, on the EFG cases' tangents: 50-52 % of
+    the one-thread time, against 59-73 % for recursive halving and 64-71 % for one cut
+    with a serial interface (measured: the indentation's volume tangent 0.062 -> 0.049 s,
+    the cone slice's 0.037 -> 0.023 s); graph colouring loses the cache locality of
+    neighbouring groups (45 % slower on one thread).
 
     Parameters
     ----------
