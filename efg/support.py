@@ -157,10 +157,10 @@ class NodeSearch:
         centre : (G, 2) group centres; rho : (G,) group radii.
         """
         tree = KDTree(centre)
+        reach = float(rho.max(initial=0.0))
         parts = []
         for sel, node_tree, rmax in self.classes:
-            pairs = tree.sparse_distance_matrix(node_tree, rmax + float(rho.max()),
-                                                output_type="ndarray")
+            pairs = tree.sparse_distance_matrix(node_tree, rmax + reach, output_type="ndarray")
             gid, nid, dist = pairs["i"].astype(np.intp), sel[pairs["j"]], pairs["v"]
             near = dist < (self.radii[nid] + rho[gid]) * (1.0 + 1e-12)
             parts.append((gid[near], nid[near], dist[near]))

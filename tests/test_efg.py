@@ -105,6 +105,22 @@ def test_group_rows_brute_force(monkeypatch, kernels, name, factor):
         np.testing.assert_array_equal(np.where(valid, rows, rows[:, :1]), rows)
 
 
+@pytest.mark.parametrize("kernels", ["numpy", "compiled"])
+def test_group_rows_of_no_points_and_of_uncovered_points(monkeypatch, kernels):
+    if kernels == "compiled":
+        pytest.importorskip("numba")
+        monkeypatch.delenv("FOAMFE_KERNELS", raising=False)
+    else:
+        monkeypatch.setenv("FOAMFE_KERNELS", "numpy")
+    nodes = np.array([[0.0, 0.0], [1.0, 0.0], [0.0, 1.0]])
+    radii = np.array([0.5, 0.5, 0.0])  # the last node supports nothing
+    rows, valid = group_rows(np.zeros((0, 2)), 3, nodes, radii)
+    assert rows.shape == valid.shape == (0, 1)
+    rows, valid = group_rows(np.array([[5.0, 5.0], [0.1, 0.0], [0.9, 0.1]]), 1, nodes, radii)
+    np.testing.assert_array_equal(rows[:, 0], [0, 0, 1])
+    np.testing.assert_array_equal(valid[:, 0], [False, True, True])
+
+
 # ---------------------------------------------------------------- MLS against a reference
 
 def _reference_mls(x, nodes, radii, degree, origin=np.array([2.5, 1.5])):
