@@ -144,9 +144,12 @@ def write_markdown(res: dict, path: Path) -> Path:
 
     sc = res.get("scaling", {})
     if sc and "error" not in sc:
+        repeats = {r.get("repeat") for part in sc.values() for r in part["rows"]}
+        best = f"best of {repeats.pop()}" if len(repeats) == 1 and None not in repeats \
+            else "best of several runs"
         L += ["## 2. One Newton iteration: where the time goes", "",
               "Uniaxial case (cylinder R 25, H 50, top plate) compressed homogeneously to 3 % "
-              "(every point plastic, the plate in contact); each piece timed alone, best of 2. "
+              f"(every point plastic, the plate in contact); each piece timed alone, {best}. "
               "`linear` is the numeric factorization + solve of the free block (pardiso's "
               "symbolic analysis, done once per pattern, is `first solve`). "
               "fem_overhead_to_solve = (material + assembly) / linear.", ""]

@@ -54,7 +54,7 @@ def iteration_split(dofs: int, method: str, repeat: int = 3, t: float = 0.05,
     Returns
     -------
     dict: dofs, points, nnz, setup (s), kinematics, material, contact, constraints,
-    assembly, gather, linear (s, best of ``repeat``), linear_first (the first solve,
+    assembly, gather, linear (s, best of ``repeat``, also returned), linear_first (the first solve,
     with pardiso's symbolic analysis), evaluate (a whole ``Solver._evaluate``),
     iteration (sum of the pieces), fem_overhead_to_solve = (material + assembly) /
     linear, linear_solver.
@@ -71,7 +71,8 @@ def iteration_split(dofs: int, method: str, repeat: int = 3, t: float = 0.05,
     u[solver.problem.fixed_dofs] = t * solver.problem.fixed_values
     mat, state = solver.problem.material, solver.state
     out = {"method": method, "dofs": solver.ndofs, "points": solver.problem.disc.volume.size,
-           "nnz": solver.assembly.nnz, "setup": setup, "linear_solver": solver.linear.kind}
+           "nnz": solver.assembly.nnz, "setup": setup, "linear_solver": solver.linear.kind,
+           "repeat": repeat}
 
     out["kinematics"], F = best_time(lambda: solver.volume.apply(u), repeat)
     out["material"], upd = best_time(lambda: mat.update(F, state, tangent=True), repeat)
