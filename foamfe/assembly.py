@@ -335,6 +335,7 @@ class Assembly:
         self._scatter: dict[tuple, sp.csr_matrix | None] = {}
         self._buffers: dict[tuple, np.ndarray] = {}
         self._plans: dict[str, tuple | None] = {}
+        self._scatter_plans: dict[str, tuple | None] = {}
 
     #: shortest row (nodes per group) assembled by direction blocks (measured: EFG rows
     #: of 30-60 nodes gain 1.3-1.8x, FEM rows of 6 lose 1.4x to the per-block overhead)
@@ -365,11 +366,25 @@ class Assembly:
         length = k - pad.sum(axis=1)
         if not np.array_equal(pad, np.arange(k) >= np.maximum(length, 1)[:, None]):
             return None  # padding inside a row
-        centre = np.column_stack([op.points.R.reshape(G, -1).mean(axis=1),
-                                  op.points.Z.reshape(G, -1).mean(axis=1)])
-        parts, bounds = _conflict_free_levels(nodes, pad, centre, length.astype(float) ** 2)
+        parts, bounds = _conflict_free_levels(nodes, pad, _group_centres(op),
+                                              length.astype(float) ** 2)
         node_pos = np.ascontiguousarray(self._targets[name, None][0].reshape(G, k, k))
         return length.astype(np.intp), node_pos, parts, bounds
+
+    def _scatter_plan(self, name: str) -> tuple[np.ndarray, np.ndarray] | None:
+        """For the compiled scatter of short rows: (parts, bounds) of
+        :func:`_conflict_free_levels` with equal work per group, or None when no group
+        can run in parallel (the serial scatter then). Measured, FEM tangent of 51k DOFs
+        on two threads: 3.3 -> 2.0 ms."""
+        if name not in self._scatter_plans:
+            op = self.operators[name]
+            nodes = op.dofs[:, 0::2] // 2
+            pad = np.zeros(nodes.shape, dtype=bool)
+            pad[:, 1:] = nodes[:, 1:] == nodes[:, :1]
+            parts, bounds = _conflict_free_levels(nodes, pad, _group_centres(op),
+                                                  np.ones(len(nodes)))
+            self._scatter_plans[name] = (parts, bounds) if bounds[-2] > 0 else None
+        return self._scatter_plans[name]
 
     def _buffer(self, key: tuple) -> np.ndarray:
         """The reused output array of ``local_blocks`` for ``key`` = (name, width class)."""
@@ -412,7 +427,12 @@ class Assembly:
             target = target.reshape(len(self.operators[key[0]].dofs), -1)[groups].ravel()
         compiled = self.operators[key[0]]._compiled
         if compiled is not None and not blocks:
-            compiled.scatter_add(values.reshape(-1), target, data)
+            plan = self._scatter_plan(key[0]) if groups is None else None
+            if plan is None:
+                compiled.scatter_add(values.reshape(-1), target, data)
+            else:
+                compiled.scatter_levels(values.reshape(-1), target, values[0].size, *plan,
+                                        data)
             return
         for acc, v in zip(pairs if blocks else [data], values.reshape(4 if blocks else 1, -1)):
             acc += S @ v if S is not None else np.bincount(target, v, size)
@@ -454,6 +474,13 @@ class Assembly:
             for p, v in zip(self._pair_pos, pairs):
                 data[p] += v
         return sp.csr_matrix((data, self.indices, self.indptr), shape=(self.ndofs,) * 2)
+
+
+def _group_centres(op: PointOperator) -> np.ndarray:
+    """(G, 2) mean (R, Z) of each group's points."""
+    G = len(op.dofs)
+    return np.column_stack([op.points.R.reshape(G, -1).mean(axis=1),
+                            op.points.Z.reshape(G, -1).mean(axis=1)])
 
 
 def _conflict_free_levels(nodes: np.ndarray, pad: np.ndarray, centre: np.ndarray,

@@ -149,6 +149,24 @@ def scatter_add(values, target, data):
 
 
 @njit(cache=True, nogil=True, parallel=True, error_model="numpy")
+def scatter_levels(values, target, size, parts, bounds, data):
+    """:func:`scatter_add` of groups of ``size`` consecutive values, level by level: the
+    two halves of a level (groups that share no node with the other half's) on two
+    threads, then the rest on one (``parts``, ``bounds``: see
+    ``foamfe.assembly._conflict_free_levels``)."""
+    for level in range((len(bounds) - 2) // 2):
+        for h in prange(2):
+            for i in range(bounds[2 * level + h], bounds[2 * level + h + 1]):
+                g = parts[i]
+                for e in range(g * size, (g + 1) * size):
+                    data[target[e]] += values[e]
+    for i in range(bounds[-2], bounds[-1]):
+        g = parts[i]
+        for e in range(g * size, (g + 1) * size):
+            data[target[e]] += values[e]
+
+
+@njit(cache=True, nogil=True, parallel=True, error_model="numpy")
 def point_values(D, dofs, group, u, out):
     """out[p] = D_p u[dofs of p's group] (the linear part of PointOperator.apply)."""
     c, m = D.shape[1], D.shape[2]

@@ -160,20 +160,27 @@ def test_local_blocks_are_the_interleaved_local_matrix():
                            rtol=1e-13, atol=1e-13 * np.abs(Kl).max())
 
 
-def test_long_rows_of_an_efg_mesh_run_in_conflict_free_levels(monkeypatch):
-    """On EFG rows (the cells of a cylinder graded in R) the plan of the compiled long-row kernel
-    lists every group once, never gives the two threads of a level a common node, puts
-    most of the work in levels, and the matrix equals the COO reference, also when a
-    subset of the groups is active (failed points: A = 0)."""
+@pytest.mark.parametrize("method", ["efg", "fem"])
+def test_rows_of_a_mesh_are_added_in_conflict_free_levels(monkeypatch, method):
+    """On the rows of a cylinder graded in R (EFG: the long-row kernel; FEM: the scatter
+    of the six-node rows) the plan lists every group once, never gives the two threads
+    of a level a common node, puts most of the work in levels, and the matrix equals the
+    COO reference, also when a subset of the groups is active (failed points: A = 0)."""
     pytest.importorskip("numba")
     monkeypatch.delenv("FOAMFE_KERNELS", raising=False)
     from efg import efg_discretization
+    from foamfe.fem import fem_discretization
     from foamfe.geometry import cylinder
 
-    disc = efg_discretization(cylinder(10.0, 20.0, 8, 24, grading_r=0.5))
+    mesh = cylinder(10.0, 20.0, 8, 24, grading_r=0.5)
+    disc = (efg_discretization if method == "efg" else fem_discretization)(mesh)
     op = PointOperator.deformation_gradient(disc.volume)
     a = Assembly(disc.ndofs, {"volume": op})
-    length, _, parts, bounds = a._long_row_plan("volume")
+    if method == "efg":
+        length, _, parts, bounds = a._long_row_plan("volume")
+    else:
+        parts, bounds = a._scatter_plan("volume")
+        length = np.full(len(op.dofs), op.dofs.shape[1] // 2)
     G = len(op.dofs)
     assert np.array_equal(np.sort(parts), np.arange(G))
     nodes = [set((op.dofs[g, 0::2] // 2)[:length[g]].tolist()) for g in range(G)]
