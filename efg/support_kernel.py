@@ -100,8 +100,9 @@ def group_rows(xg: np.ndarray, centre: np.ndarray, rho: np.ndarray, nodes: np.nd
     # buckets than about four per group (strongly graded meshes)
     origin = centre.min(axis=0) if G else np.zeros(2)
     extent = centre.max(axis=0) - origin if G else np.zeros(2)
-    h = 0.5 * float(np.median(radii[active])) if active.any() else 1.0
-    h = max(h, float(np.sqrt(extent[0] * extent[1] / (4.0 * max(G, 1)))), 1e-300)
+    h = max(0.5 * float(np.median(radii[active])) if active.any() else 1.0, 1e-300)
+    while (extent[0] / h + 1.0) * (extent[1] / h + 1.0) > 4.0 * G + 16.0:
+        h *= 2.0
     ij = np.floor((centre - origin) / h).astype(np.intp)
     shape = ij.max(axis=0) + 1 if G else np.ones(2, dtype=np.intp)
     bucket = ij[:, 0] * shape[1] + ij[:, 1]
