@@ -54,10 +54,10 @@ def iteration_split(dofs: int, method: str, repeat: int = 3, t: float = 0.05,
     Returns
     -------
     dict: dofs, points, nnz, setup (s), kinematics, material, contact, constraints,
-    assembly, gather, linear (s, best of ``repeat``, also returned), linear_first (the first solve,
+    assembly, gather, linear (s, best of ``repeat``), linear_first (the first solve,
     with pardiso's symbolic analysis), evaluate (a whole ``Solver._evaluate``),
     iteration (sum of the pieces), fem_overhead_to_solve = (material + assembly) /
-    linear, linear_solver.
+    linear, linear_solver, repeat.
     """
     nr, nz = cylinder_divisions(dofs)
     # krylov_reuse 0: every timed solve is a factorization (the floor of an iteration)

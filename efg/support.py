@@ -144,8 +144,8 @@ class NodeSearch:
         ids = np.flatnonzero(self.radii > 0)
         r = self.radii[ids]
         cls = np.floor(np.log(r / r.min()) / np.log(self.ratio) + 1e-9)
-        return [(ids[cls == c], KDTree(self.nodes[ids[cls == c]]), float(r[cls == c].max()))
-                for c in np.unique(cls)]
+        members = (ids[cls == c] for c in np.unique(cls))
+        return [(sel, KDTree(self.nodes[sel]), float(self.radii[sel].max())) for sel in members]
 
     def candidates(self, centre: np.ndarray, rho: np.ndarray
                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

@@ -359,10 +359,8 @@ class Assembly:
         op = self.operators[name]
         if op._compiled is None:
             return None
-        nodes = op.dofs[:, 0::2] // 2
+        nodes, pad = _row_nodes(op)
         G, k = nodes.shape
-        pad = np.zeros(nodes.shape, dtype=bool)
-        pad[:, 1:] = nodes[:, 1:] == nodes[:, :1]
         length = k - pad.sum(axis=1)
         if not np.array_equal(pad, np.arange(k) >= np.maximum(length, 1)[:, None]):
             return None  # padding inside a row
@@ -378,9 +376,7 @@ class Assembly:
         on two threads: 3.3 -> 2.0 ms."""
         if name not in self._scatter_plans:
             op = self.operators[name]
-            nodes = op.dofs[:, 0::2] // 2
-            pad = np.zeros(nodes.shape, dtype=bool)
-            pad[:, 1:] = nodes[:, 1:] == nodes[:, :1]
+            nodes, pad = _row_nodes(op)
             parts, bounds = _conflict_free_levels(nodes, pad, _group_centres(op),
                                                   np.ones(len(nodes)))
             self._scatter_plans[name] = (parts, bounds) if bounds[-2] > 0 else None
@@ -474,6 +470,15 @@ class Assembly:
             for p, v in zip(self._pair_pos, pairs):
                 data[p] += v
         return sp.csr_matrix((data, self.indices, self.indptr), shape=(self.ndofs,) * 2)
+
+
+def _row_nodes(op: PointOperator) -> tuple[np.ndarray, np.ndarray]:
+    """(G, k) node ids of each group's row and where they are padding (a repeat of the
+    row's first id)."""
+    nodes = op.dofs[:, 0::2] // 2
+    pad = np.zeros(nodes.shape, dtype=bool)
+    pad[:, 1:] = nodes[:, 1:] == nodes[:, :1]
+    return nodes, pad
 
 
 def _group_centres(op: PointOperator) -> np.ndarray:

@@ -5,10 +5,11 @@ tangent's local matrices with their addition into the CSR data.
 the scatter of :meth:`foamfe.assembly.Assembly.matrix`: the same sums
 :math:`K_g = \\sum_{p \\in g} w_p D_{test,p}^T C_p D_p`, one group at a time, skipping the
 zero entries of D (each row of the F operator acts on one displacement direction only).
-Groups share nodes, so their additions into the CSR data conflict: short (FEM) rows are
-computed over the threads and added in one serial pass; long (EFG) rows, too large to
-buffer, are added as they are computed, by two threads on two halves of the groups that
-share no node, then serially for the groups on the interface. The deformation
+Groups share nodes, so their additions into the CSR data conflict; both row lengths are
+added in conflict-free levels (``foamfe.assembly._conflict_free_levels``: stripes of
+groups, two threads per level, the few clashing groups last on one): short (FEM) rows
+are computed over the threads, then scattered so; long (EFG) rows, too large to buffer,
+are added as they are computed. The deformation
 gradient on six-node rows (FEM's TRI6 cells) has kernels of its own, which read its
 three distinct rows (``PointOperator.rows``) instead of D and keep each row of K in
 registers. Switched by :mod:`foamfe.kernels`; importing this module imports numba.
