@@ -252,3 +252,27 @@ def test_step_size_accuracy_non_proportional(record_property):
         st_ = MAT.update(F0 + (F1 - F0) * k / 500, st_, tangent=False).state
     err_500 = np.linalg.norm(st_.tau - fine.state.tau) / np.linalg.norm(fine.state.tau)
     assert err_500 < max(err_tau, 1e-12)
+
+
+def test_local_newton_ends_below_its_tolerance():
+    """The last Newton step, taken once |r| <= STEP_TOL (no evaluation after it),
+    leaves the residual at the tolerance 1e-13 of the loop, not at the acceptance 1e-10:
+    quadratic convergence. Trial states spread over the ellipse's p range, beyond the
+    cap and far outside it, on the compaction plateau and on the hardening branch."""
+    from foamfe.material.returnmap import _scale, solve_local
+
+    rng = np.random.default_rng(11)
+    n = 20_000
+    E = PRM.youngs_modulus(np.full(n, PRM.rho_rel))
+    K, G = E / (3 * (1 - 2 * PRM.nu)), E / (2 * (1 + PRM.nu))
+    p_tr = PRM.p_c0 * rng.uniform(-PRM.k_t, 20.0, n)
+    q_tr = PRM.p_c0 * rng.uniform(0.0, 20.0, n) ** 2 / 4
+    eps_n = rng.uniform(-0.2, 1.5, n)
+    hard = analytic_hardening(PRM)
+    trial = q_tr ** 2 / PRM.alpha ** 2 + (p_tr + PRM.p_t) * (p_tr - hard.p_c(eps_n)) > 0
+    assert trial.mean() > 0.8
+    sol = solve_local(*(v[trial] for v in (p_tr, q_tr, K, G, eps_n)), PRM, hard)
+    ok = sol.converged
+    assert ok.all()
+    r = np.abs(sol.residual[ok]) / _scale(sol.p, sol.q, sol.p_c, PRM)[ok]
+    assert r.max() <= 1e-13

@@ -18,6 +18,7 @@ import numpy as np
 from numba import njit, prange
 
 from .hardening import AnalyticHardening, _conversion_constants
+from .returnmap import STEP_TOL
 
 _SQRT6 = math.sqrt(6.0)
 
@@ -97,7 +98,8 @@ def solve_local(p_tr, q_tr, K, G, eps_n, pc_n, model, law):
     else:
         root = (p_tr + pt) * (p_tr - pc_n) < 0.0
     dl = 0.0
-    at_dl = False   # the values below are already those at dl (the last evaluation)
+    at_dl = False    # the values below are already those at dl
+    stepped = False  # dl is one Newton step beyond the last evaluation
     if root:
         inside = -(p_tr + pt) * (p_tr - pc_n)
         x = 0.0
@@ -123,6 +125,18 @@ def solve_local(p_tr, q_tr, K, G, eps_n, pc_n, model, law):
                 dl, at_dl = x, True
                 break
             xn = x - r / dr if dr != 0.0 else math.nan
+            if abs(r) <= STEP_TOL * scale and dr < 0.0 and lo < xn < hi \
+                    and abs(xn - x) <= 1e-7 * xn:
+                # the last Newton step (returnmap.solve_local): p_c to first order,
+                # H from x; their errors are O(step^2) and O(step)
+                a = 1.0 + 2.0 * K * b2 * xn
+                g = 1.0 + 6.0 * G * xn
+                p = p_tr / a
+                q = q_tr / g
+                ev_n = eps_n + (p_tr - p) / K
+                pc = pc + H * (ev_n - ev)
+                dl, ev, at_dl, stepped = xn, ev_n, True, True
+                break
             if not (dr < 0.0 and lo < xn < hi and math.isfinite(xn)):
                 xn = 0.5 * (lo + hi) if math.isfinite(hi) else max(4.0 * x, xs)
             x = xn
@@ -130,7 +144,7 @@ def solve_local(p_tr, q_tr, K, G, eps_n, pc_n, model, law):
     if not at_dl:
         r, dr, scale, a, g, p, q, ev, pc, H = residual(dl, p_tr, q_tr, K, G, eps_n, model,
                                                        law)
-    ok = root and math.isfinite(r) and abs(r) <= 1e-10 * scale and dl >= 0.0
+    ok = stepped or (root and math.isfinite(r) and abs(r) <= 1e-10 * scale and dl >= 0.0)
     return ok, dl, a, g, p, q, ev, pc, H
 
 

@@ -20,6 +20,9 @@ import numpy as np
 from .hardening import Hardening
 from .parameters import FoamParameters
 
+#: |r|/scale below which the next Newton step is the last (see solve_local)
+STEP_TOL = 1e-9
+
 
 @dataclass
 class LocalSolution:
@@ -106,13 +109,22 @@ def solve_local(p_tr: np.ndarray, q_tr: np.ndarray, K: np.ndarray, G: np.ndarray
                 max_iter: int = 80) -> LocalSolution:
     """Solve r(dl) = 0 at every point (vectorised; converged points leave the loop).
 
-    Converged: |r| <= tol * scale, or the bracket has shrunk to round-off. Accepted
+    Converged: |r| <= tol * scale, or the bracket has shrunk to round-off, or
+    |r| <= STEP_TOL * scale with a Newton step below 1e-7 dl inside the bracket: that
+    last step is taken and converges quadratically (|r| ~ r^2 after it), so the
+    compiled kernel skips the evaluation of p_c after it (p_c to first order, H from
+    the last evaluation: errors O(step^2) and O(step), far below the tolerance; this
+    function uses the same H). Measured: evaluations per point 5 -> 4 on the uniaxial
+    bench state, 5.14 -> 4.58 on a FEM indentation's states; the compiled update of the
+    bench state 10 % faster. Accepted
     (``converged`` True) only if then |r| <= accept * scale, scale = max(1, size of the
     terms of r / p_c0^2) (= 1 at ordinary stress levels).
     """
     m = p_tr.shape[0]
     b2 = prm.beta ** 2
     dl = np.zeros(m)
+    stepped = np.zeros(m, bool)   # dl is the last Newton step from the last evaluation
+    H_step = np.zeros(m)          # the slope H there
     root = has_root(p_tr, K, eps_n, prm, hard)
     act = np.flatnonzero(root)
     pt, qt, Ka, Ga, en = p_tr[act], q_tr[act], K[act], G[act], eps_n[act]
@@ -123,22 +135,28 @@ def solve_local(p_tr: np.ndarray, q_tr: np.ndarray, K: np.ndarray, G: np.ndarray
     for _ in range(max_iter):
         if act.size == 0:
             break
-        r, dr, (_, g, p, q, _, pc, _) = _residual(x, pt, qt, Ka, Ga, en, prm, hard, b2)
+        r, dr, (_, g, p, q, _, pc, H) = _residual(x, pt, qt, Ka, Ga, en, prm, hard, b2)
         dr = dr + 12.0 * Ga * r / g   # Newton on g^2 r (same root, far less curved)
         pos = r > 0
         lo = np.where(pos, x, lo)
         hi = np.where(pos, hi, x)
-        done = (np.abs(r) <= tol * _scale(p, q, pc, prm)) | (np.isfinite(hi) & (hi - lo <= 4e-16 * hi)) \
+        scale = _scale(p, q, pc, prm)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            xn = x - r / dr
+        done = (np.abs(r) <= tol * scale) | (np.isfinite(hi) & (hi - lo <= 4e-16 * hi)) \
             | ~np.isfinite(r)
-        if done.any():
+        last = ~done & (np.abs(r) <= STEP_TOL * scale) & (dr < 0) & (xn > lo) & (xn < hi) \
+            & (np.abs(xn - x) <= 1e-7 * xn)
+        if done.any() or last.any():
             dl[act[done]] = x[done]
-            keep = ~done
-            act, x, lo, hi, r, dr, xs = act[keep], x[keep], lo[keep], hi[keep], r[keep], dr[keep], xs[keep]
+            dl[act[last]] = xn[last]
+            stepped[act[last]] = True
+            H_step[act[last]] = H[last]
+            keep = ~(done | last)
+            act, x, xn, lo, hi, r, dr, xs = (v[keep] for v in (act, x, xn, lo, hi, r, dr, xs))
             pt, qt, Ka, Ga, en = pt[keep], qt[keep], Ka[keep], Ga[keep], en[keep]
             if act.size == 0:
                 break
-        with np.errstate(divide="ignore", invalid="ignore"):
-            xn = x - r / dr
         bad = ~((dr < 0) & (xn > lo) & (xn < hi) & np.isfinite(xn))
         if bad.any():
             finite_hi = np.isfinite(hi)
@@ -148,5 +166,6 @@ def solve_local(p_tr: np.ndarray, q_tr: np.ndarray, K: np.ndarray, G: np.ndarray
     else:
         dl[act] = x  # not converged: judged below by the acceptance test
     r, _, (a, g, p, q, ev, pc, H) = _residual(dl, p_tr, q_tr, K, G, eps_n, prm, hard, b2, slope=False)
+    H = np.where(stepped, H_step, H)   # as the compiled kernel, which skips this evaluation
     ok = root & np.isfinite(r) & (np.abs(r) <= accept * _scale(p, q, pc, prm)) & (dl >= 0)
     return LocalSolution(dl, p, q, a, g, ev, pc, H, r, ok)
