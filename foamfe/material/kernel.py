@@ -57,13 +57,14 @@ def hardening(e, law):
     s0, h, s_d, eps_d, inv_vol = law[0], law[1], law[2], law[3], law[4]
     s_min, pc_min, a, b, pt = law[5], law[6], law[7], law[8], law[9]
     ea = e * inv_vol
-    ex = math.exp(min(ea / eps_d, 250.0))
+    ied = 1.0 / eps_d
+    ex = math.exp(min(ea * ied, 250.0))
     sig = s0 + h * ea + s_d * (ex - 1.0)
-    dsig = h + s_d / eps_d * ex
+    dsig = h + s_d * ied * ex
     s = max(sig, s_min)
-    den = pt + s / 3.0
-    pc = s * (a * s + b) / den if sig >= s_min else 0.0
-    dpc = (a * s * s / 3.0 + 2.0 * a * pt * s + b * pt) / (den * den) * dsig * inv_vol
+    iden = 1.0 / (pt + s * (1.0 / 3.0))
+    pc = s * (a * s + b) * iden if sig >= s_min else 0.0
+    dpc = (a * s * s * (1.0 / 3.0) + 2.0 * a * pt * s + b * pt) * (iden * iden) * dsig * inv_vol
     if pc < pc_min:
         return pc_min, 0.0
     return pc, dpc
@@ -76,14 +77,15 @@ def residual(dl, p_tr, q_tr, K, G, eps_n, model, law):
     b2, pt, s = model[5], model[6], 1.0 / model[7] ** 2
     a = 1.0 + 2.0 * K * b2 * dl
     g = 1.0 + 6.0 * G * dl
-    p = p_tr / a
-    q = q_tr / g
+    ia, ig = 1.0 / a, 1.0 / g
+    p = p_tr * ia
+    q = q_tr * ig
     ev = eps_n + (p_tr - p) / K
     pc, H = hardening(ev, law)
     r = (q * q * ia2 + (p + pt) * (p - pc)) * s
-    dp = -2.0 * K * b2 * p / a
-    dq = -6.0 * G * q / g
-    de = 2.0 * b2 * p / a
+    dp = -2.0 * K * b2 * p * ia
+    dq = -6.0 * G * q * ig
+    de = 2.0 * b2 * p * ia
     dr = (2.0 * q * dq * ia2 + dp * (p - pc) + (p + pt) * (dp - H * de)) * s
     scale = max(1.0, (q * q * ia2 + (abs(p) + pt) * (abs(p) + pc)) * s)
     return r, dr, scale, a, g, p, q, ev, pc, H
