@@ -187,6 +187,7 @@ def test_tangent_matches_finite_differences(case, regime):
 
 def test_finite_difference_check_detects_a_missing_geometric_term(monkeypatch):
     """The tangent test is not vacuous: dropping the normal's rotation fails it."""
+    monkeypatch.setenv("FOAMFE_KERNELS", "numpy")   # patches the numpy implementation
     obs, t, x = obstacle_cases()[1]
     obs.friction = 0.0
     lam = 10.0 * (obs.project(x, t).g + 2.0) + 20.0
@@ -244,6 +245,7 @@ def test_sliding_history_over_steps():
 
 
 def test_far_points_inactive_and_skipped(monkeypatch):
+    monkeypatch.setenv("FOAMFE_KERNELS", "numpy")   # spies on the numpy implementation
     seen = []
     real = laws._law
     monkeypatch.setattr(laws, "_law", lambda p, *a: seen.append(len(p.g)) or real(p, *a))
@@ -386,3 +388,55 @@ def test_term_rollback_restores_the_converged_response():
     term.rollback()
     assert term.load() == load
     np.testing.assert_array_equal(term.response.t_N, t_N)
+
+
+# ------------------------------------------------------------- compiled kernel
+def _both(monkeypatch, *args, **kw):
+    """contact_response compiled and with numpy, on the same arguments."""
+    monkeypatch.delenv("FOAMFE_KERNELS", raising=False)
+    compiled = contact_response(*args, **kw)
+    monkeypatch.setenv("FOAMFE_KERNELS", "numpy")
+    reference = contact_response(*args, **kw)
+    monkeypatch.delenv("FOAMFE_KERNELS")
+    return compiled, reference
+
+
+@pytest.mark.parametrize("case", range(5))
+def test_compiled_contact_equals_numpy(monkeypatch, case):
+    """Every field of the response, on points around each obstacle (apart, touching
+    with a multiplier, penetrating; on segments, arcs, corners and at a vertex), with
+    a history that sticks, slips and starts fresh; and the same errors."""
+    pytest.importorskip("numba")
+    obs, t, x = obstacle_cases()[case]
+    rng = np.random.default_rng(case)
+    x = np.vstack([x, x + rng.normal(0.0, 1.5, x.shape), obs.project(x[:1], t).xbar])
+    n = len(x)
+    proj = obs.project(x, t)
+    eps_N, eps_T = rng.uniform(5.0, 20.0, n), rng.uniform(1.0, 5.0, n)
+    lam = np.where(np.arange(n) % 4 == 0, 30.0, 0.0)
+    xi0 = np.where(np.arange(n) % 5 == 0, np.nan, proj.xi - rng.normal(0.0, 0.5, n))
+    big = np.where(np.arange(n) % 2, 60.0, -60.0)   # beyond mu t_N: these slip
+    hist = SlipHistory(xi0, np.where(np.arange(n) % 3 == 1, big, rng.normal(0.0, 0.5, n)))
+    w = rng.uniform(0.1, 1.0, n)
+    for mu in (0.3, 0.0):
+        obs.friction = mu
+        got, ref = _both(monkeypatch, obs, x, t, lam, eps_N, eps_T, hist, w)
+        assert 0 < ref.active.sum() < n and (mu == 0 or 0 < ref.slip.sum())
+        for name in ("f", "K", "t_N", "t_T", "g", "normal", "xi", "reaction"):
+            np.testing.assert_allclose(getattr(got, name), getattr(ref, name), rtol=1e-13,
+                                       atol=1e-13 * np.abs(getattr(ref, name)).max(),
+                                       err_msg=name)
+        for name in ("active", "slip"):
+            np.testing.assert_array_equal(getattr(got, name), getattr(ref, name))
+        np.testing.assert_allclose(got.history.xi, ref.history.xi, rtol=1e-13, atol=1e-13)
+        np.testing.assert_allclose(got.history.t_T, ref.history.t_T, rtol=1e-13, atol=1e-13)
+        assert got.load == pytest.approx(ref.load, rel=1e-13)
+    # scalars, no history, no weights
+    got, ref = _both(monkeypatch, obs, x, t, 1.0, 10.0)
+    np.testing.assert_allclose(got.f, ref.f, rtol=1e-13, atol=1e-13 * np.abs(ref.f).max())
+    assert got.reaction is None and got.load is None
+    for bad in (dict(lam_N=-1.0, eps_N=1.0), dict(lam_N=0.0, eps_N=np.nan)):
+        with pytest.raises(ValueError, match="must be finite and >= 0"):
+            contact_response(obs, x, t, **bad)
+    with pytest.raises(ValueError, match="non-finite point positions"):
+        contact_response(obs, np.full((2, 2), np.nan), t, 0.0, 1.0)

@@ -41,6 +41,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..kernels import compiled_module
 from .obstacles import Obstacle, Projection
 
 log = logging.getLogger(__name__)
@@ -173,7 +174,13 @@ def contact_response(obs: Obstacle, x: np.ndarray, t: float, lam_N, eps_N, eps_T
     Returns
     -------
     ContactResponse, with ``f = t_N n - t_T tau`` and ``K = df/dx`` (module docstring).
+
+    Computed by :mod:`foamfe.contact.kernel` when the compiled kernels run
+    (:mod:`foamfe.kernels`).
     """
+    compiled = compiled_module("foamfe.contact.kernel")
+    if compiled is not None:
+        return compiled.contact_response(obs, x, t, lam_N, eps_N, eps_T, slip_state, weight)
     x = np.asarray(x, dtype=float).reshape(-1, 2)
     npts = len(x)
     lam = _per_point(lam_N, npts, "lam_N")

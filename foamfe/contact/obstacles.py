@@ -9,11 +9,12 @@ and ``g = (x - xbar) . n`` is the signed gap.
 
 from __future__ import annotations
 
+import functools
 from typing import NamedTuple
 
 import numpy as np
 
-from .primitives import Arc, Segment, chain, nearest
+from .primitives import Arc, Segment, chain, nearest, table
 
 
 class Projection(NamedTuple):
@@ -89,6 +90,12 @@ class Obstacle:
         c = self.offset(t)
         p = nearest(self.pieces, x - c)
         return Projection(p.g, p.n, p.kappa, p.xbar + c, p.xi)
+
+    @functools.cached_property
+    def piece_table(self) -> np.ndarray:
+        """The profile as a (pieces, 8) array (:func:`~.primitives.table`), for the
+        compiled contact kernel."""
+        return table(self.pieces)
 
     def _rest_direction(self) -> np.ndarray | None:
         return None

@@ -51,6 +51,10 @@ class Segment:
     hi: float
     xi0: float
 
+    def row(self) -> list[float]:
+        """The piece as numbers (:func:`table`)."""
+        return [SEGMENT, *self.a, *self.d, self.lo, self.hi, self.xi0]
+
     def closest(self, x: np.ndarray) -> Piece:
         rel = x - self.a
         s = rel @ self.d
@@ -87,6 +91,10 @@ class Arc:
     orient: int
     xi_mid: float
 
+    def row(self) -> list[float]:
+        """The piece as numbers (:func:`table`)."""
+        return [ARC, *self.c, self.r, self.theta_mid, self.half, self.orient, self.xi_mid]
+
     def closest(self, x: np.ndarray) -> Piece:
         rel = x - self.c
         rho = np.hypot(rel[:, 0], rel[:, 1])
@@ -122,6 +130,10 @@ class Corner:
     orient: int
     xi_v: float
 
+    def row(self) -> list[float]:
+        """The piece as numbers (:func:`table`)."""
+        return [CORNER, *self.v, *self.pseudo, self.orient, self.xi_v, 0.0]
+
     def closest(self, x: np.ndarray) -> Piece:
         rel = x - self.v
         d = np.hypot(rel[:, 0], rel[:, 1])
@@ -132,6 +144,16 @@ class Corner:
         return Piece(d, self.orient * d, self.orient * e,
                      np.full(n, self.orient * np.inf), np.broadcast_to(self.v, x.shape),
                      np.full(n, self.xi_v))
+
+
+#: the first column of :func:`table`
+SEGMENT, ARC, CORNER = 0.0, 1.0, 2.0
+
+
+def table(pieces: list) -> np.ndarray:
+    """(pieces, 8) the profile as numbers, for the compiled projection
+    (:mod:`foamfe.contact.kernel`): kind, then the fields of the piece in order."""
+    return np.array([p.row() for p in pieces], dtype=float).reshape(-1, 8)
 
 
 def nearest(pieces: list, x: np.ndarray) -> Piece:
