@@ -89,18 +89,23 @@ PLANS = {
                     overrides=["mesh.size=12.5", "loading.steps=3",
                                "obstacle.0.displacement=[0.0, -1.0]"],
                     variants={"quadratic s=1.5": [],
-                              "linear s=1.0": ["efg.basis=linear", "efg.support_factor=1.0"]})),
+                              "linear s=1.0": ["efg.basis=linear", "efg.support_factor=1.0"],
+                              "quadratic s=1.5, steps=2": ["loading.steps=2"]})),
 }
 
 
-#: EFG cost levers (issue: smallest stable support, basis, factorization reuse) at the
-#: FEM's DOFs; quadratic s = 1.0 is refused (3 of 6 neighbours at some points)
+#: EFG cost levers (issue: smallest stable support, basis, factorization reuse, larger
+#: load steps) at the FEM's DOFs; quadratic s = 1.0 is refused (3 of 6 neighbours at
+#: some points)
 LEVERS = {"quadratic s=1.5 (default)": [],
           "quadratic s=1.5, tangent_every=3": ["solver.tangent_every=3"],
           "quadratic s=1.5, krylov_reuse=6": ["solver.krylov_reuse=6"],
           "quadratic s=1.25": ["efg.support_factor=1.25"],
           "linear s=1.5": ["efg.basis=linear"],
-          "linear s=1.0": ["efg.basis=linear", "efg.support_factor=1.0"]}
+          "linear s=1.0": ["efg.basis=linear", "efg.support_factor=1.0"],
+          # the presentation found EFG tolerating larger load steps than FEM
+          "quadratic s=1.5, max_increment=0.05": ["loading.max_increment=0.05"],
+          "quadratic s=1.5, max_increment=0.1": ["loading.max_increment=0.1"]}
 
 
 # ------------------------------------------------------------------------------ parts
@@ -173,7 +178,9 @@ def headline(res: dict) -> dict:
     big = max(fe.get("sizes", []), key=lambda r: r["dofs"]) if fe.get("sizes") else {}
     ind = cases.get("indentation", {})
     sti = st.get("indentation", {})
-    lever = [v["efg_to_fem_time"] for v in res.get("levers", {}).get("variants", {}).values()
+    # a lever of the load stepping counts against FEM with the same stepping
+    lever = [v.get("efg_to_fem_time_same_loading", v["efg_to_fem_time"])
+             for v in res.get("levers", {}).get("variants", {}).values()
              if v.get("status") == "finished"]
     # indentation work-precision: the EFG run closest to FEM at equal error
     ind_wp = res.get("precision", {}).get("indentation", {})

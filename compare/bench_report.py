@@ -295,6 +295,15 @@ def write_markdown(res: dict, path: Path) -> Path:
                          _f(v["force_difference"], "+.2%")])
         L += _table(["EFG variant", "status", "neighbours", "row", "nnz/DOF", "steps",
                      "iterations", "wall s", "EFG/FEM", "final force N", "vs FEM"], rows)
+        for label, v in lv["variants"].items():
+            same = v.get("fem_same_loading")
+            if same:
+                L += [f"- **{label}** changes the load stepping, so FEM ran with it too: "
+                      f"{same['status']}, {same['steps']} steps, {same['iterations']} "
+                      f"iterations, {_f(same['wall'])} s, final force "
+                      f"{_f(same['final_force'], '.5g')} N; EFG/FEM at the same stepping "
+                      f"{_f(v['efg_to_fem_time_same_loading'])}, EFG {v['steps']} steps "
+                      f"against FEM's {same['steps']}."]
         failed = [f"- **{k}**: {v['reason']}" for k, v in lv["variants"].items()
                   if v.get("status") != "finished"]
         L += failed + [""] if failed else []

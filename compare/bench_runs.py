@@ -124,9 +124,12 @@ def efg_levers(name: str, overrides: list[str], variants: dict[str, list[str]]) 
     """EFG cost levers on one case at the FEM's DOFs: each variant's wall time and answer.
 
     FEM runs once with ``overrides``; each EFG variant adds its own overrides (basis,
-    support factor, modified Newton...). Per variant: the run's figures, the support
-    statistics of its volume points (neighbours, row width, tangent non-zeros per DOF),
-    ``efg_to_fem_time`` and ``force_difference`` (final force relative to FEM's).
+    support factor, modified Newton, load stepping...). Per variant: the run's figures,
+    the support statistics of its volume points (neighbours, row width, tangent
+    non-zeros per DOF), ``efg_to_fem_time`` and ``force_difference`` (final force
+    relative to FEM's). A variant that changes the load stepping (``loading.*``) changes
+    FEM's answer and cost too, so FEM also runs with it (``fem_same_loading``, and
+    ``efg_to_fem_time_same_loading``): whether EFG tolerates larger steps than FEM.
     """
     from efg.discretization import support_statistics
 
@@ -144,6 +147,11 @@ def efg_levers(name: str, overrides: list[str], variants: dict[str, list[str]]) 
                        "efg_to_fem_time": efg["wall"] / fem["wall"],
                        "force_difference": (efg["final_force"] - fem["final_force"])
                        / abs(fem["final_force"])}
+        loading = [o for o in extra if o.startswith("loading.")]
+        if loading:
+            same = run_solver(load(name, overrides + loading), "fem")
+            rows[label]["fem_same_loading"] = strip(same)
+            rows[label]["efg_to_fem_time_same_loading"] = efg["wall"] / same["wall"]
         log.info("  EFG %-28s EFG/FEM wall time %.2f, force difference %+.2e", label,
                  rows[label]["efg_to_fem_time"], rows[label]["force_difference"])
     return {"case": name, "overrides": overrides, "fem": strip(fem), "variants": rows}

@@ -77,8 +77,16 @@ def test_bench_parts_and_update(tmp_path):
     # homogeneous compression: every variant reproduces the FEM force closely
     assert abs(quad["force_difference"]) < 1e-3 and abs(lin["force_difference"]) < 1e-3
     assert lin["mean_neighbours"] < 0.6 * quad["mean_neighbours"]  # (1/1.5)^2 inside
-    assert res["efg_to_fem_time_best_lever"] == min(quad["efg_to_fem_time"],
-                                                    lin["efg_to_fem_time"])
+    # a lever of the load stepping: FEM ran with the same stepping, the ratio is to that
+    steps = res["levers"]["variants"]["quadratic s=1.5, steps=2"]
+    assert steps["fem_same_loading"]["status"] == "finished"
+    assert steps["efg_to_fem_time_same_loading"] == pytest.approx(
+        steps["wall"] / steps["fem_same_loading"]["wall"])
+    assert "changes the load stepping, so FEM ran with it too" in (
+        tmp_path / "BENCHMARKS.md").read_text()
+    assert res["efg_to_fem_time_best_lever"] == min(
+        quad["efg_to_fem_time"], lin["efg_to_fem_time"],
+        steps["efg_to_fem_time_same_loading"])
     assert main(out=tmp_path, mode="smoke", parts=["throughput"], update=True) == 0
     res = json.loads((tmp_path / "bench.json").read_text())
     assert res["levers"]["variants"]["linear s=1.0"] == lin
