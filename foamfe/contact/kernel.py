@@ -6,8 +6,9 @@ the nearest claim, the first piece winning ties) and :mod:`.laws` (augmented Lag
 normal traction, regularised Coulomb friction, the consistent tangent), in one loop over
 the points. The numpy code stays the reference and the fallback (:mod:`foamfe.kernels`);
 the tests compare the two. It exists because a contact boundary has a few hundred
-points, where numpy's cost is the number of its calls, not the points: measured on the
-FEM indentation, 0.87 ms per evaluation, 11 % of the run.
+points, where numpy's cost is the number of its calls, not the points: on the
+indentation's 204 contact points one evaluation takes 534 µs with numpy, 66 µs here
+(FEM's run evaluates it about 400 times).
 """
 
 from __future__ import annotations
