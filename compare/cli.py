@@ -235,6 +235,9 @@ def main(argv: list[str] | None = None) -> int:
         return int(e.code or 0) if not isinstance(e.code, str) else EXIT_INPUT
     configure_logging(getattr(args, "quiet", False))
     from foamfe.case import CaseError
+    from foamfe.memory import recycle_freed_memory
+
+    recycle_freed_memory()   # each iteration's large arrays without fresh page faults
 
     try:
         return args.func(args)

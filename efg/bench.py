@@ -10,6 +10,7 @@ import logging
 import time
 
 from foamfe.geometry import Mesh6, cylinder
+from foamfe.memory import recycle_freed_memory
 
 from .discretization import efg_discretization, support_statistics
 
@@ -63,6 +64,7 @@ def setup_throughput(mesh: Mesh6, basis: str = "quadratic", support_factor: floa
 
 def main() -> None:  # pragma: no cover - a study, not a test
     logging.basicConfig(level=logging.INFO, format="%(message)s")
+    recycle_freed_memory()   # as the command line does
     rep = setup_report(cylinder(25.0, 50.0, 40, 80), repeat=5)
     for key, value in rep.items():
         log.info("%-24s %s", key, f"{value:.4g}" if isinstance(value, float) else value)

@@ -10,6 +10,7 @@ import time
 
 import numpy as np
 
+from ..memory import recycle_freed_memory
 from .base import MaterialState
 from .foam import CrushableFoam
 from .hardening import analytic_hardening
@@ -64,6 +65,7 @@ def throughput(n: int = 100_000, plastic: bool = False, repeats: int = 3, seed: 
 
 def main() -> None:  # pragma: no cover - manual benchmark
     logging.basicConfig(level=logging.INFO, format="%(message)s")
+    recycle_freed_memory()   # as the command line does
     for plastic in (False, True):
         kind = "plastic" if plastic else "elastic"
         log.info("material update with tangent, %s: %.3g points/s (wall), %.3g points/s (CPU)",
