@@ -213,6 +213,11 @@ def write_markdown(res: dict, path: Path) -> Path:
             L += _table(["variant", "mesh", "DOFs", "status", "error", "wall s", "iterations"],
                         [[r["variant"], " ".join(r["mesh"]), r.get("dofs"), r["status"],
                           r["error"], r["wall"], r.get("iterations")] for r in st["rows"]])
+            stopped = [r for r in st["rows"] if r["status"] != "finished"]
+            for r in stopped:
+                L += [f"- **{r['variant']}, {' '.join(r['mesh'])} {r['status']}**: "
+                      f"{r.get('reason')}"]
+            L += [""] if stopped else []
             L += [f"![work-precision](wp_{name}.png)", ""]
             eq = [e for e in equal_error_ratios(st) if np.isfinite(e["ratio"])]
             if eq:
