@@ -35,7 +35,11 @@ class ConstraintTerm:
     to the residual and :math:`\\varepsilon \\sum_p w_p\\, m_p\\, N N^T` to the tangent;
     after each converged Newton solve, Uzawa's update
     :math:`\\lambda \\leftarrow \\lambda + \\varepsilon c` until
-    :math:`\\max |c| \\le` ``tol``. The weights are positive on the axis too
+    :math:`\\max |c| \\le` ``tol``. Uzawa contracts the violation by
+    :math:`1/(1 + \\varepsilon s_i)` per update in each mode i of the constraint's
+    compliance: where an update gains less than a factor 4, epsilon is raised tenfold
+    (Bertsekas' rule), up to ``PENALTY_GROWTH_MAX`` times its initial value, and kept for
+    the rest of the run. The weights are positive on the axis too
     (:math:`w_p = 2\\pi\\,\\max(R_p, \\ell)\\, ds`), so a constraint at R = 0 is enforced.
 
     Parameters
@@ -59,10 +63,17 @@ class ConstraintTerm:
         self.mask = mask.astype(float)
         self.values = values * self.mask
         self.penalty = float(penalty)
+        self.penalty_limit = self.PENALTY_GROWTH_MAX * self.penalty
         self.tol = tol
         self.lam = np.zeros_like(self.mask)
         self.lam_committed = self.lam.copy()
         self._force = np.zeros(2)
+        self._last_violation = np.inf   # of this step's previous update
+
+    #: the largest factor by which :meth:`augment` raises the penalty (the LU of the
+    #: tangent keeps Newton's 1e-10 tolerance reachable at 100 times the 'auto' value, not at
+    #: 1e3: tests/test_verify_efg.py's patch test then stagnates at 2e-9)
+    PENALTY_GROWTH_MAX = 100.0
 
     def violation(self, y: np.ndarray, t: float) -> np.ndarray:
         return self.mask * (y - t * self.values)
@@ -75,27 +86,35 @@ class ConstraintTerm:
 
     def augment(self, y: np.ndarray, t: float) -> bool:
         c = self.violation(y, t)
-        if np.abs(c).max(initial=0.0) <= self.tol:
+        worst = np.abs(c).max(initial=0.0)
+        if worst <= self.tol:
             return True
         self.lam = self.lam + self.penalty * c
+        if worst > 0.25 * self._last_violation:
+            self.penalty = min(10.0 * self.penalty, self.penalty_limit)
+        self._last_violation = worst
         return False
 
     def commit(self) -> None:
         self.lam_committed = self.lam.copy()
+        self._last_violation = np.inf
 
     def rollback(self) -> None:
         self.lam = self.lam_committed.copy()
+        self._last_violation = np.inf
 
     def reaction(self) -> np.ndarray:
         """(2,) total force the constraint applies to the body (N, over 2*pi)."""
         return self._force
 
     def checkpoint(self) -> dict:
-        return {"lam": self.lam_committed}
+        return {"lam": self.lam_committed, "penalty": np.array(self.penalty)}
 
     def restore(self, data: dict) -> None:
         self.lam_committed = data["lam"].copy()
         self.lam = data["lam"].copy()
+        if "penalty" in data:     # checkpoints before the adaptive penalty have none
+            self.penalty = float(data["penalty"])
 
 
 class PressureTerm:

@@ -263,6 +263,23 @@ def _lame(nr: int, nz: int, basis: str = "quadratic", method: str = "efg",
     return walls, L2
 
 
+def test_uzawa_raises_a_slow_penalty():
+    """The tight EBC tolerance of the work-precision study (1e-12 relative) on the
+    8 x 2 Lame tube with the linear basis and s = 2.0: with the fixed 'auto' penalty
+    Uzawa contracted by 0.998 per update and stopped after 400 updates at 2.1e-11 mm
+    (the tolerance 1e-11 mm); raising the penalty where an update gains less than a
+    factor 4 (tenfold, up to 100 times) satisfies it in 14 Newton iterations in all."""
+    case = load_case(VERIFY / "lame_tube.toml",
+                     ["mesh.divisions=[8, 2]", "efg.basis=\"linear\"", "efg.support_factor=2.0",
+                      "solver.tol=1e-10", "efg.tol_constraint=1e-12",
+                      "contact.max_augmentations=400"])
+    _, solver = _solve(case)
+    assert solver.total_iterations <= 30, solver.total_iterations
+    for term in solver.problem.terms:
+        if isinstance(term, ConstraintTerm):
+            assert term.penalty <= term.penalty_limit
+
+
 def test_lame_wall_displacement_coarse():
     """u_r at both walls within 1 % on the coarse 8 x 2 mesh (measured 0.05 % inner,
     0.07 % outer)."""
