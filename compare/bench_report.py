@@ -91,8 +91,9 @@ PRECISION_ERRORS = {
             "in the load (u(p) - u(-p))/2 at p = 1e-4 MPa (no geometric-nonlinearity floor); "
             "the wall time is the +p run's. Newton tol 1e-10 and EBC tolerance 2e-11 mm "
             "(1e-7 of u_r) keep the solvers' own errors below the discretization's; EFG's "
-            "iterations include the Uzawa updates that tolerance takes (up to ~120 on the "
-            "coarse meshes, which is most of their time).",
+            "iterations include the Uzawa updates that tolerance takes (at most 14 with the "
+            "penalty raised where Uzawa is slow; up to 361 with the fixed 'auto' penalty, "
+            "which was most of the coarse meshes' time).",
     "homogeneous": "Error: relative difference of the final force from the semi-analytic "
                    "uniaxial-stress force at the top face's actual displacement.",
 }
