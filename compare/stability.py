@@ -47,7 +47,9 @@ class StabilityConfig:
                          ("cone_slice.toml", ("mesh.size=10",)),
                          ("indentation.toml", ("mesh.size=5",)))
     step_counts: tuple = (1, 2, 5, 10, 20, 50, 100, 200)
-    penalty_case: tuple = ("indentation.toml", ("mesh.size=5",
+    # k_t = 0.5: with the documented 0.10 the all-'auto' reference itself stops at
+    # t = 0.51 (the localization under the punch edge), leaving nothing to compare with
+    penalty_case: tuple = ("indentation.toml", ("mesh.size=5", "material.k_t=0.5",
                                                 "obstacle.0.displacement=[0.0, -5.0]"))
     penalty_factors: tuple = (1e-2, 1e-1, 1.0, 1e1, 1e2)
     support_case: tuple = ("verify/homogeneous_compression.toml", ("mesh.divisions=[4, 8]",))
@@ -453,8 +455,13 @@ def _figures(out: Path, res: dict) -> dict[str, str]:
                          label=lab)
             axes[1].plot(f, it, ls, marker="o", color=colors[method], label=lab)
     axes[0].axhline(0.5, color="k", lw=0.8)
-    axes[0].set(xscale="log", yscale="log", xlabel="penalty / median auto value",
+    axes[0].set(xscale="log", xlabel="penalty / median auto value",
                 ylabel="|final force change| vs auto (%)")
+    factors = [r["factor"] for r in res["penalty"] if r["factor"] is not None]
+    for ax in axes:   # the limits even where no run gave a number (log of (0, 1) fails)
+        ax.set_xlim(min(factors) / 2, max(factors) * 2)
+    if any(r["change"] is not None for r in res["penalty"] if r["factor"] is not None):
+        axes[0].set_yscale("log")     # nothing to scale where every comparison failed
     axes[1].set(xscale="log", xlabel="penalty / median auto value",
                 ylabel="Newton iterations (finished runs)")
     axes[1].legend(fontsize=7)

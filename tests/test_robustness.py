@@ -301,3 +301,15 @@ def test_stability_smoke(tmp_path):
     assert len(auto) == 2 and all(r["change"] == 0.0 for r in auto)
     assert all(r["status"] == "finished" for r in res["penalty"])
     assert all(r["points"] == cfg.fuzz_points for r in res["material"])
+
+
+def test_stability_figures_when_every_penalty_comparison_failed(tmp_path):
+    """A penalty study whose 'auto' reference stopped has no change to plot on a log
+    scale: the figures are still drawn (they crashed the command once)."""
+    from compare.stability import _figures
+
+    res = json.loads((ROOT / "docs" / "stability" / "stability.json").read_text())
+    for r in res["penalty"]:
+        r["change"], r["status"] = None, "stopped"
+    figs = _figures(tmp_path, res)
+    assert (tmp_path / figs["penalty"]).stat().st_size > 1000
