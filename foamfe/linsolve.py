@@ -4,6 +4,7 @@ of a Krylov iteration across Newton's tangents (see :class:`LinearSolver`)."""
 
 from __future__ import annotations
 
+import functools
 import logging
 import os
 
@@ -12,6 +13,29 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
 log = logging.getLogger(__name__)
+
+
+@functools.cache
+def single_thread_openblas() -> bool:
+    """Limit numpy's and scipy's OpenBLAS to one thread, once per process.
+
+    OpenBLAS's worker threads busy-wait for a while after each threaded call (a residual
+    evaluation makes some), and on a 2-core machine they take the cores from the LU
+    that follows: one pardiso factorization of the 26k-DOF FEM tangent took
+    0.04-0.10 s right after a residual evaluation, 0.020-0.025 s alone, after a 0.2 s
+    pause, or with OpenBLAS on one thread. The parallel work of a run is in numba and
+    MKL, not in OpenBLAS. Skipped (False) when the environment sets
+    ``OPENBLAS_NUM_THREADS`` (the user's choice wins) or threadpoolctl is missing.
+    """
+    if "OPENBLAS_NUM_THREADS" in os.environ:
+        return False
+    try:
+        from threadpoolctl import ThreadpoolController
+    except ImportError:
+        return False
+    # only OpenBLAS: MKL (pardiso) is a 'blas' library too and keeps its threads
+    ThreadpoolController().select(internal_api="openblas").limit(limits=1)
+    return True
 
 
 def pardiso_available() -> bool:
@@ -132,6 +156,7 @@ class LinearSolver:
             raise ValueError("linear_solver = 'pardiso' but pypardiso is not installed "
                              "(pip install pypardiso, or use 'auto' or 'superlu')")
         self.kind = "pardiso" if kind == "pardiso" or (kind == "auto" and pardiso_available()) else "superlu"
+        single_thread_openblas()
         self._pardiso = None
         self._pattern: tuple[np.ndarray, np.ndarray] | None = None
         self._factored = None  # the last factorized K (pardiso) or its SuperLU factors

@@ -182,3 +182,25 @@ def test_krylov_reuse_solves_nearby_matrices_without_factorizing(kind):
 def test_krylov_reuse_must_not_be_negative():
     with pytest.raises(ValueError, match="krylov_reuse must be >= 0"):
         LinearSolver("superlu", krylov_reuse=-1)
+
+
+def test_openblas_on_one_thread_mkl_keeps_its_threads():
+    """A linear solver limits numpy's and scipy's OpenBLAS to one thread (its spinning
+    workers slowed pardiso's factorizations 2-4x) and leaves MKL's threads alone."""
+    threadpoolctl = pytest.importorskip("threadpoolctl")
+    info = threadpoolctl.threadpool_info
+    mkl_before = [i["num_threads"] for i in info() if i["internal_api"] == "mkl"]
+    LinearSolver("auto")
+    assert all(i["num_threads"] == 1 for i in info() if i["internal_api"] == "openblas")
+    assert [i["num_threads"] for i in info() if i["internal_api"] == "mkl"] == mkl_before
+
+
+def test_users_openblas_threads_win(monkeypatch):
+    from foamfe.linsolve import single_thread_openblas
+
+    monkeypatch.setenv("OPENBLAS_NUM_THREADS", "2")
+    single_thread_openblas.cache_clear()
+    try:
+        assert single_thread_openblas() is False
+    finally:
+        single_thread_openblas.cache_clear()
