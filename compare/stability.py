@@ -440,11 +440,12 @@ def _figures(out: Path, res: dict) -> dict[str, str]:
     save(fig, "steps.png")
 
     # 2 penalties
-    keys = list(dict.fromkeys(r["key"] for r in res["penalty"] if r["factor"] is not None))
+    varied = [r for r in res["penalty"] if r["factor"] is not None]   # not the 'auto' runs
+    keys = list(dict.fromkeys(r["key"] for r in varied))
     fig, axes = plt.subplots(1, 2, figsize=(10, 3.8))
     for key, ls in zip(keys, ("-", "--", ":")):
         for method in METHODS:
-            rs = [r for r in res["penalty"] if r["key"] == key and r["method"] == method]
+            rs = [r for r in varied if r["key"] == key and r["method"] == method]
             if not rs:
                 continue
             f = [r["factor"] for r in rs]
@@ -457,10 +458,10 @@ def _figures(out: Path, res: dict) -> dict[str, str]:
     axes[0].axhline(0.5, color="k", lw=0.8)
     axes[0].set(xscale="log", xlabel="penalty / median auto value",
                 ylabel="|final force change| vs auto (%)")
-    factors = [r["factor"] for r in res["penalty"] if r["factor"] is not None]
+    factors = [r["factor"] for r in varied]
     for ax in axes:   # the limits even where no run gave a number (log of (0, 1) fails)
         ax.set_xlim(min(factors) / 2, max(factors) * 2)
-    if any(r["change"] is not None for r in res["penalty"] if r["factor"] is not None):
+    if any(r["change"] is not None for r in varied):
         axes[0].set_yscale("log")     # nothing to scale where every comparison failed
     axes[1].set(xscale="log", xlabel="penalty / median auto value",
                 ylabel="Newton iterations (finished runs)")
