@@ -140,6 +140,10 @@ def run_material(case, path: str, strain: float, steps: int = 100,
         log.warning("material.relaxation_time = %g is not used here: the paths have no "
                     "time scale, so the rate-independent model is driven",
                     case.material.relaxation_time)
+    if case.material.substep_size > 0:
+        log.warning("material.substep_size = %g is not used here: the paths are "
+                    "proportional and take one return per step",
+                    case.material.substep_size)
     result = run_path(mat, path, float(strain), steps)
     csv = write_csv(out / "material.csv", result)
     log.info("wrote %s (%d rows)", csv, len(result["strain"]))

@@ -142,6 +142,9 @@ def test_material_ranges_and_k():
                         ("rho_rel = 1.2", "material.rho_rel"), ("k_t = 1.0", "material.k_t"),
                         ("p_c_min_fraction = 0", "material.p_c_min_fraction"),
                         ("relaxation_time = -1e-3", "material.relaxation_time"),
+                        ("substep_size = -0.01", "material.substep_size"),
+                        ("max_substeps = 0", "material.max_substeps"),
+                        ("relaxation_time = 1e-3\nsubstep_size = 0.01", "material.substep_size"),
                         ('model = "elastic"', "material.model"), ("gamma = -1", "material.gamma")]:
         assert error_of(base + line + "\n").field == field, line
     assert parse_case(base + "nu_p = 0.5\nsigma_c0 = 0.12\n").material.k == pytest.approx(0.12 / 0.04047)

@@ -266,7 +266,11 @@ def newton_solves(residuals):
 FLOOR = 1e-11  # about 50x the round-off floor of |R|/ref observed on this case (2e-13)
 
 
-def test_newton_converges_quadratically():
+SUBSTEPS = [[], ["material.substep_size=0.004"]]   # one return per step; 3-32 substeps
+
+
+@pytest.mark.parametrize("substeps", SUBSTEPS, ids=["one-return", "substepped"])
+def test_newton_converges_quadratically(substeps):
     """Observed order log(r_{k+1}/r_k)/log(r_k/r_{k-1}) in the final iterations of
     every Newton solve with >= 3 iterations, residuals above the round-off floor.
 
@@ -274,7 +278,8 @@ def test_newton_converges_quadratically():
     before the asymptotic range C still changes, so the best of the last two
     estimates is required to reach 1.8, and none may fall to linear convergence.
     """
-    case = load_case(VERIFY / "homogeneous_compression.toml", overrides=["contact.tol_gap=1e-7"])
+    case = load_case(VERIFY / "homogeneous_compression.toml",
+                     overrides=["contact.tol_gap=1e-7"] + substeps)
     solver = solve(case)
     final = []
     for rec in solver.history:
@@ -289,10 +294,12 @@ def test_newton_converges_quadratically():
         assert p.min() >= 1.5, f"observed orders {final}"
 
 
-def test_global_tangent_matches_finite_differences():
+@pytest.mark.parametrize("substeps", SUBSTEPS, ids=["one-return", "substepped"])
+def test_global_tangent_matches_finite_differences(substeps):
     """dR/du of the whole problem (plastic foam + frictionless plate contact) against
     central differences along a random direction: the reason Newton is quadratic."""
-    case = load_case(VERIFY / "homogeneous_compression.toml", overrides=["contact.tol_gap=1e-7"])
+    case = load_case(VERIFY / "homogeneous_compression.toml",
+                     overrides=["contact.tol_gap=1e-7"] + substeps)
     mesh = build_mesh(case)
     disc = fem_discretization(mesh)
     settings = dataclasses.replace(solver_settings(case), max_steps=6)
@@ -305,6 +312,8 @@ def test_global_tangent_matches_finite_differences():
     free = solver.free
     v = np.zeros(disc.ndofs)
     v[free] = rng.standard_normal(len(free))
+    if substeps:
+        assert solver.problem.material.substep_count(t - solver.t) > 1
     R0, tangent, *_ = solver._evaluate(u, t)
     K = tangent()
     h = 1e-6

@@ -57,4 +57,6 @@ def build_material(case: Case):
     if case.material.model == "hencky":
         return Hencky(params)
     return CrushableFoam(params, build_hardening(case, params),
-                         relaxation_time=case.material.relaxation_time)
+                         relaxation_time=case.material.relaxation_time,
+                         substep_size=case.material.substep_size,
+                         max_substeps=case.material.max_substeps)

@@ -152,6 +152,12 @@ MATERIAL_KEYS = {
     "relaxation_time": Key(Number(ge=0.0), 0.0,
                            "Duvaut-Lions relaxation time eta, in units of the load history "
                            "(t in [0, 1]); 0 = rate-independent, as in SPEC.md"),
+    "substep_size": Key(Number(ge=0.0), 0.0,
+                        "largest increment of t in one return: plastic points of a step "
+                        "dt return in ceil(dt / substep_size) equal substeps of F, with "
+                        "the chained consistent tangent; 0 = one return per step; "
+                        "rate-independent only"),
+    "max_substeps": Key(Integer(ge=1), 32, "the most substeps of one return"),
 }
 HARDENING_KIND = Key(Choice("analytic", "table"), "analytic", "hardening law")
 HARDENING_KINDS = {
@@ -202,6 +208,8 @@ class MaterialSpec:
     k_t: float = MATERIAL_KEYS["k_t"].default
     p_c_min_fraction: float = MATERIAL_KEYS["p_c_min_fraction"].default
     relaxation_time: float = MATERIAL_KEYS["relaxation_time"].default
+    substep_size: float = MATERIAL_KEYS["substep_size"].default
+    max_substeps: int = MATERIAL_KEYS["max_substeps"].default
     hardening: Hardening = Hardening()
 
     @property

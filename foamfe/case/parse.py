@@ -220,6 +220,10 @@ def _material(ctx: Context, raw: Any, base_dir: Path) -> m.MaterialSpec:
     if not 0.0 < mat.k < 3.0:
         raise ctx.fail("material.sigma_c0", f"k = sigma_c0/p_c0 = {mat.k:.4g} is out of "
                        "range", "0 < sigma_c0/p_c0 < 3")
+    if mat.substep_size > 0.0 and mat.relaxation_time > 0.0:
+        raise ctx.fail("material.substep_size", "substepping is for the rate-independent "
+                       "model, but relaxation_time > 0", "substep_size = 0 where "
+                       "relaxation_time > 0")
     if kind == "table" and strain[0] <= 0.0 <= strain[-1]:
         ref = mat.sigma_c0 if columns[0] == "eps_a_p" else mat.p_c0
         at0 = float(_interp(0.0, strain, stress))

@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import functools
 import logging
+import math
 
 import numpy as np
 
@@ -72,13 +73,21 @@ class CrushableFoam:
     relaxation_time : η of the optional Duvaut–Lions viscoplastic regularization, in the
         units of the ``dt`` given to :meth:`update` (the solver's pseudo-time t ∈ [0, 1]);
         0 (default) is the rate-independent model of SPEC.md. See :meth:`update`.
+    substep_size : the largest time increment of one return, in the units of ``dt``:
+        plastic points of an update over dt return in m = ceil(dt / substep_size) equal
+        substeps of F (at most ``max_substeps``; m is the same for all points and all
+        iterations of a step, so the update stays a smooth function of F), with the
+        tangent chained through them. Backward Euler is first order along a
+        non-proportional path, and this takes that step-size error out of the material.
+        0 (default): one return per update. Rate-independent only.
     """
 
     elastic_only = False
 
     def __init__(self, params: FoamParameters, hardening: Hardening | None = None, *,
                  chunk: int = 8192, yield_tol: float = 1e-12, max_iter: int = 80,
-                 substeps: tuple[int, ...] = (4, 16), relaxation_time: float = 0.0) -> None:
+                 substeps: tuple[int, ...] = (4, 16), relaxation_time: float = 0.0,
+                 substep_size: float = 0.0, max_substeps: int = 32) -> None:
         self.params = params
         self.hardening = analytic_hardening(params) if hardening is None else hardening
         self.chunk = int(chunk)
@@ -88,6 +97,14 @@ class CrushableFoam:
         if not relaxation_time >= 0.0:
             raise ValueError(f"relaxation_time must be >= 0, got {relaxation_time!r}")
         self.relaxation_time = float(relaxation_time)
+        if not substep_size >= 0.0 or int(max_substeps) < 1:
+            raise ValueError(f"substep_size must be >= 0 and max_substeps >= 1, got "
+                             f"{substep_size!r} and {max_substeps!r}")
+        if substep_size > 0.0 and relaxation_time > 0.0:
+            raise ValueError("substep_size applies to the rate-independent model only "
+                             "(relaxation_time = 0)")
+        self.substep_size = float(substep_size)
+        self.max_substeps = int(max_substeps)
 
     # -- contract -------------------------------------------------------------------------
     def initial_state(self, n: int) -> MaterialState:
@@ -139,14 +156,17 @@ class CrushableFoam:
                    be=np.empty((n, 4)), eps=np.empty(n), tau=np.empty((n, 4)), rho=np.empty(n),
                    failed=np.zeros(n, bool), plastic=np.zeros(n, bool), local=np.zeros(n, bool))
         r = self._relaxation_ratio(dt)
+        m = self.substep_count(dt)
         if self._kernel is not None:
             compiled, consts = self._kernel
-            compiled(F, state.F, state.be, state.eps_v_p, tangent, *consts, r, out)
+            compiled(F, state.F, state.be, state.eps_v_p, tangent, *consts, r, out, m)
         else:
             for start in range(0, n, self.chunk):
                 sl = slice(start, min(start + self.chunk, n))
                 self._core(F[sl], state.F[sl], state.be[sl], state.eps_v_p[sl], tangent,
                            {k: (v[sl] if v is not None else None) for k, v in out.items()}, r)
+            if m > 1:
+                self._substep_plastic(F, state, m, tangent, out)
         retry = np.flatnonzero(out["local"])
         if retry.size:
             self._substep_fallback(F, state, retry, tangent, out, r)
@@ -325,15 +345,19 @@ class CrushableFoam:
         """Run the increment F_n -> F in m equal substeps of F (no tangent), each with
         the relaxation ratio r / m.
 
-        Returns the last update and a mask of the points that succeeded in every substep.
+        Returns the last update (its ``plastic``: plastic in any substep) and a mask of the
+        points that succeeded in every substep.
         """
         st = state
         Fn = state.F
         ok = np.ones(F.shape[0], bool)
+        plastic = np.zeros(F.shape[0], bool)
         for k in range(1, m + 1):
             upd = self.update_nosub(Fn + (k / m) * (F - Fn), st, r / m)
             ok &= ~upd.failed
+            plastic |= upd.plastic
             st = upd.state
+        upd.plastic = plastic
         return upd, ok
 
     def update_nosub(self, F, state: MaterialState, r: float = np.inf) -> MaterialUpdate:
@@ -347,20 +371,40 @@ class CrushableFoam:
         st = MaterialState(F.copy(), out["be"], out["eps"], out["tau"], out["rho"])
         return MaterialUpdate(out["P"], None, st, out["failed"], out["plastic"])
 
-    def _substep_fallback(self, F, state, retry, tangent, out, r: float = np.inf) -> None:
-        """Retry failed local solves with m substeps of F (m from ``self.substeps``).
+    def substep_count(self, dt: float | None) -> int:
+        """m = ceil(dt / substep_size) in [1, max_substeps]; 1 without substep_size or dt."""
+        if self.substep_size <= 0.0 or dt is None or not dt > 0.0:
+            return 1
+        return int(min(self.max_substeps, max(1, math.ceil(dt / self.substep_size - 1e-9))))
 
-        The tangent at recovered points is the central difference of the substepped map
-        (step 1e-6 max(1, |F_c|), accuracy about 1e-8 relative).
-        """
+    def _substep_plastic(self, F, state, m, tangent, out) -> None:
+        """The numpy path of ``substep_size``: the plastic points rerun in m substeps,
+        tangent by central differences (the compiled kernel chains it)."""
+        idx = np.flatnonzero(out["plastic"] | out["local"])
+        ok = self._apply_substepped(F, state, idx, m, tangent, out)
+        out["local"][idx] = out["failed"][idx] = ~ok
+
+    def _substep_fallback(self, F, state, retry, tangent, out, r: float = np.inf) -> None:
+        """Retry failed local solves with m substeps of F (m from ``self.substeps``)."""
         for m in self.substeps:
             if retry.size == 0:
                 return
-            Fr, sr = F[retry], state.take(retry)
-            upd, ok = self._substepped(Fr, sr, m, r)
-            if not ok.any():
-                continue
-            good = retry[ok]
+            ok = self._apply_substepped(F, state, retry, m, tangent, out, r)
+            if ok.any():
+                log.debug("material update: %d points recovered with %d substeps",
+                          int(ok.sum()), m)
+            retry = retry[~ok]
+        if retry.size:
+            log.debug("material update: %d points failed the return mapping", retry.size)
+
+    def _apply_substepped(self, F, state, idx, m, tangent, out, r: float = np.inf):
+        """Points ``idx`` in m substeps of F into ``out``; returns the mask of those that
+        succeeded. Their tangent is the central difference of the substepped map (step
+        1e-6 max(1, |F_c|), accuracy about 1e-8 relative)."""
+        Fr, sr = F[idx], state.take(idx)
+        upd, ok = self._substepped(Fr, sr, m, r)
+        if ok.any():
+            good = idx[ok]
             out["P"][good] = upd.P[ok]
             out["be"][good] = upd.state.be[ok]
             out["eps"][good] = upd.state.eps_v_p[ok]
@@ -381,10 +425,7 @@ class CrushableFoam:
                     both = okp & okm
                     A[both, :, c] = (up.P[both] - um.P[both]) / (2.0 * h[both, None])
                 out["A"][good] = A
-            log.debug("material update: %d points recovered with %d substeps", good.size, m)
-            retry = retry[~ok]
-        if retry.size:
-            log.debug("material update: %d points failed the return mapping", retry.size)
+        return ok
 
 
 class Hencky(CrushableFoam):

@@ -21,6 +21,9 @@ from .hardening import AnalyticHardening, _conversion_constants
 from .returnmap import STEP_TOL
 
 _SQRT6 = math.sqrt(6.0)
+# ``tangent`` values of point() beyond True/False, for the substepping: the tangent's parts
+# (L, Je, coef) without A, or A and its parts
+_PARTS, _ALL = 2, 3
 
 
 def constants(material) -> tuple[np.ndarray, np.ndarray] | None:
@@ -39,12 +42,15 @@ def constants(material) -> tuple[np.ndarray, np.ndarray] | None:
     return model, law
 
 
-def update(F, Fn, be_n, eps_n, tangent: bool, model, law, r: float, out: dict) -> None:
-    """Fill ``out`` (the arrays of :meth:`CrushableFoam.update`) at every point."""
+def update(F, Fn, be_n, eps_n, tangent: bool, model, law, r: float, out: dict,
+           substeps: int = 1) -> None:
+    """Fill ``out`` (the arrays of :meth:`CrushableFoam.update`) at every point; plastic
+    points in ``substeps`` substeps (rate-independent only)."""
     A = out["A"] if tangent else np.empty((1, 5, 5))
     _kernel(np.ascontiguousarray(F), np.ascontiguousarray(Fn), np.ascontiguousarray(be_n),
-            np.ascontiguousarray(eps_n), tangent, model, law, float(r), out["P"], A, out["be"],
-            out["eps"], out["tau"], out["rho"], out["failed"], out["plastic"], out["local"])
+            np.ascontiguousarray(eps_n), tangent, model, law, float(r), int(substeps),
+            out["P"], A, out["be"], out["eps"], out["tau"], out["rho"], out["failed"],
+            out["plastic"], out["local"])
 
 
 # numba caches the compiled functions on disk (__pycache__): the first run pays ~6 s
@@ -195,7 +201,7 @@ def log_sym2(b11, b12, b22, D, L):
 
 @_jit
 def point(i, F, Fn, be_n, eps_n, tangent, model, law, rr, P, A, be, eps_out, tau,
-          rho_out, failed, plastic, local, L, Je, Jt):
+          rho_out, failed, plastic, local, L, Je, Jt, coef):
     rho0, cE, gamma, nu, alpha = model[0], model[1], model[2], model[3], model[4]
     b2, pt, pc0, ytol = model[5], model[6], model[7], model[8]
     elastic_only = model[10] != 0.0
@@ -246,6 +252,7 @@ def point(i, F, Fn, be_n, eps_n, tangent, model, law, rr, P, A, be, eps_out, tau
     p, ginv, eps_new = p_tr, 1.0, eps_n[i]
     is_plastic, local_fail = False, False
     a_v, a_e, a_eta, b_v, b_e, b_eta = K, 0.0, K * ev, 0.0, 0.0, 1.0
+    a_h, b_h = 0.0, 0.0   # the coefficients of d eps_v_p,n (used by the substepping)
     if not elastic_only and not bad:
         pc_n = hardening(eps_n[i], law)[0]
         phi = (q_tr * q_tr / alpha ** 2 + (p_tr + pt) * (p_tr - pc_n)) / pc0 ** 2
@@ -282,6 +289,9 @@ def point(i, F, Fn, be_n, eps_n, tangent, model, law, rr, P, A, be, eps_out, tau
                     b_v = -6.0 * Gm * Lv * ig
                     b_e = -6.0 * Gm * Le * ig
                     b_eta = (1.0 - 6.0 * Gm * Leta) * ig
+                    Lh = -Phi_e * iden
+                    a_h = -P3 * Lh
+                    b_h = -6.0 * Gm * Lh * ig
                 if math.isfinite(rr):  # Duvaut-Lions: (trial + r return) / (1 + r)
                     ginv_inf = ginv
                     p = (p_tr + rr * p) / (1.0 + rr)
@@ -345,6 +355,10 @@ def point(i, F, Fn, be_n, eps_n, tangent, model, law, rr, P, A, be, eps_out, tau
     # consistent tangent (tangent.fill_tangent at one point)
     fac = -gamma if rho < 1.0 else 0.0
     iF33 = 1.0 / F33
+    inv = 1.0 / math.sqrt(dd) if dd > 0.0 else 0.0
+    if tangent >= _PARTS:
+        _store(coef, a_v, a_e, a_eta, b_v, b_e, b_eta, a_h, b_h, p, ginv, K, Gm, ev,
+               d11, d12, d22, d33, inv, fac, p_tr, c2)
     for a_ in range(4):
         for b_ in range(5):
             Je[a_, b_] = 0.0
@@ -354,7 +368,8 @@ def point(i, F, Fn, be_n, eps_n, tangent, model, law, rr, P, A, be, eps_out, tau
         Je[k, 2] = L[k, 1] * M11 + 2.0 * L[k, 2] * M21
         Je[k, 3] = L[k, 1] * M12 + 2.0 * L[k, 2] * M22
     Je[3, 4] = iF33
-    inv = 1.0 / math.sqrt(dd) if dd > 0.0 else 0.0
+    if tangent == _PARTS:
+        return
     cdev = c2
     ss0, ss1, ss2, ss3 = s11, s12, s22, s33
     for b_ in range(5):
@@ -399,9 +414,268 @@ def point(i, F, Fn, be_n, eps_n, tangent, model, law, rr, P, A, be, eps_out, tau
     A[i, 4, 4] -= P4 * iF33
 
 
+
+# -- substepping with its consistent tangent ---------------------------------------------------
+# With m > 1 (CrushableFoam.substep_size) a plastic point is integrated in m equal
+# substeps F_k = F_n + (k/m)(F - F_n): backward Euler is first order along a
+# non-proportional path. The state between substeps is s = (G, eps_v_p) with
+# G = F^-1 b^e F^-T, and the tangent chains through the substeps:
+#     dP/dF = dP/dF_m|s + dP/ds_(m-1) J_(m-1),   J_k = (k/m) ds_k/dF_k + ds_k/ds_(k-1) J_(k-1)
+# point() leaves the parts this needs in ``coef`` (when tangent >= _PARTS), in this order:
+# a_v, a_e, a_eta, b_v, b_e, b_eta, a_h, b_h (the linearisation coefficients, a_h and b_h
+# those of eps_v_p,n), p, g^-1, K, G, eps_v of the trial, its deviator d11, d12, d22, d33,
+# 1/|dev eps_tr|, d eta/d ln J, p_tr, 2G g^-1.
+
+@_jit
+def _store(c, *values):
+    for k in range(len(values)):
+        c[k] = values[k]
+
+
+@_jit
+def _dstress(c, de0, de1, de2, de3, deta, dh):
+    """(-dp, d ln(2G g^-1)) of a change of the trial log strain (de0..de3), of
+    eta = ln E and of eps_v_p,n (the coefficients a_*, b_* of ``point``; a_e, b_v, b_e
+    vanish at elastic points)."""
+    dev = de0 + de2 + de3
+    nde = (c[13] * de0 + 2.0 * c[14] * de1 + c[15] * de2 + c[16] * de3) * c[17]
+    mdp = c[0] * dev + c[1] * nde + c[2] * deta + c[6] * dh
+    dl = c[3] * dev + c[4] * nde + c[5] * deta + c[7] * dh
+    return mdp, dl
+
+
+@_jit
+def _trial_strain_by_G(F, L, G33, Jg):
+    """d eps_tr / dG (4 x 4) at fixed F: d b_tr = F dG F^T, eps_33 = ln(F33^2 G33)/2."""
+    F11, F12, F21, F22, F33 = F[0], F[1], F[2], F[3], F[4]
+    # d(b11, b12, b22) per (dG11, dG12, dG22)
+    db = ((F11 * F11, 2.0 * F11 * F12, F12 * F12),
+          (F11 * F21, F11 * F22 + F12 * F21, F12 * F22),
+          (F21 * F21, 2.0 * F21 * F22, F22 * F22))
+    for k in range(3):
+        for c in range(3):
+            Jg[k, c] = L[k, 0] * db[0][c] + L[k, 1] * db[1][c] + L[k, 2] * db[2][c]
+        Jg[k, 3] = 0.0
+    Jg[3, 0] = Jg[3, 1] = Jg[3, 2] = 0.0
+    Jg[3, 3] = 0.5 / G33
+
+
+@_jit
+def _state_jacobian(F, be, G, c, Je, Jg, D):
+    """D = d(G11, G12, G22, G33, eps_v_p) of one plastic substep with respect to
+    (F11, F12, F21, F22, F33, G11, G12, G22, G33, eps_v_p,n) (5 x 10).
+
+    Chain: the trial log strain, (-dp, d ln g^-1) from ``_dstress``, the elastic log strain
+    x = -p/(3K) I + g^-1 dev eps_tr, b^e = exp(2x) (its closed-form derivative) and
+    G = F^-1 b^e F^-T.
+    """
+    F11, F12, F21, F22, F33 = F[0], F[1], F[2], F[3], F[4]
+    p, ginv, K, ev, fac, p_tr = c[8], c[9], c[10], c[12], c[18], c[19]
+    d11, d12, d22, d33 = c[13], c[14], c[15], c[16]
+    ij = 1.0 / (F11 * F22 - F12 * F21)
+    W11, W12, W21, W22 = F22 * ij, -F21 * ij, -F12 * ij, F11 * ij   # F^-T
+    i11, i12, i21, i22 = W11, W21, W12, W22                         # F^-1
+    # the elastic log strain x of the new state and exp(2x)
+    em = -p / (3.0 * K)
+    x11, x12, x22 = em + ginv * d11, ginv * d12, em + ginv * d22
+    mm, ww, y12 = x11 + x22, x11 - x22, 2.0 * x12
+    dx = math.sqrt(ww * ww + y12 * y12)
+    emm = math.exp(min(mm, 700.0))
+    if dx < 1e-2:
+        S = 1.0 + dx * dx / 6.0 * (1.0 + dx * dx / 20.0)
+        T = 1.0 / 3.0 + dx * dx * (1.0 / 30.0 + dx * dx / 840.0)
+    else:
+        S = math.sinh(min(dx, 700.0)) / dx
+        T = (math.cosh(min(dx, 700.0)) - S) / (dx * dx)
+    G11n, G12n, G22n, G33n = G[0], G[1], G[2], G[3]
+    for col in range(10):
+        dF0 = dF1 = dF2 = dF3 = dF4 = 0.0
+        dh = 0.0
+        if col < 5:
+            e0, e1, e2, e3 = Je[0, col], Je[1, col], Je[2, col], Je[3, col]
+            deta = fac * (W11, W12, W21, W22, 1.0 / F33)[col]
+            if col == 0:
+                dF0 = 1.0
+            elif col == 1:
+                dF1 = 1.0
+            elif col == 2:
+                dF2 = 1.0
+            elif col == 3:
+                dF3 = 1.0
+            else:
+                dF4 = 1.0
+        elif col < 9:
+            e0, e1, e2, e3 = Jg[0, col - 5], Jg[1, col - 5], Jg[2, col - 5], Jg[3, col - 5]
+            deta = 0.0
+        else:
+            e0 = e1 = e2 = e3 = 0.0
+            deta = 0.0
+            dh = 1.0
+        mdp, dlc = _dstress(c, e0, e1, e2, e3, deta, dh)
+        dev = e0 + e2 + e3
+        dlg = dlc - deta                      # d ln g^-1
+        dem = (mdp + p * deta) / (3.0 * K)
+        dx11 = dem + ginv * (d11 * dlg + e0 - dev / 3.0)
+        dx12 = ginv * (d12 * dlg + e1)
+        dx22 = dem + ginv * (d22 * dlg + e2 - dev / 3.0)
+        dx33 = dem + ginv * (d33 * dlg + e3 - dev / 3.0)
+        dmm, dww, dy = dx11 + dx22, dx11 - dx22, 2.0 * dx12
+        u = ww * dww + y12 * dy
+        db0 = be[0] * dmm + emm * (S * u + T * u * ww + S * dww)
+        db1 = be[1] * dmm + emm * (T * u * y12 + S * dy)
+        db2 = be[2] * dmm + emm * (S * u - T * u * ww - S * dww)
+        db3 = 2.0 * be[3] * dx33
+        # dG = F^-1 db F^-T - H - H^T, H = F^-1 dF G
+        t11 = i11 * db0 + i12 * db1
+        t12 = i11 * db1 + i12 * db2
+        t21 = i21 * db0 + i22 * db1
+        t22 = i21 * db1 + i22 * db2
+        q11 = dF0 * G11n + dF1 * G12n
+        q12 = dF0 * G12n + dF1 * G22n
+        q21 = dF2 * G11n + dF3 * G12n
+        q22 = dF2 * G12n + dF3 * G22n
+        h11 = i11 * q11 + i12 * q21
+        h12 = i11 * q12 + i12 * q22
+        h21 = i21 * q11 + i22 * q21
+        h22 = i21 * q12 + i22 * q22
+        D[0, col] = t11 * i11 + t12 * i12 - 2.0 * h11
+        D[1, col] = t11 * i21 + t12 * i22 - h12 - h21
+        D[2, col] = t21 * i21 + t22 * i22 - 2.0 * h22
+        D[3, col] = db3 / (F33 * F33) - 2.0 * G33n * dF4 / F33
+        D[4, col] = dh - dev - ev * deta + mdp / K - (p_tr - p) * deta / K
+
+
+@_jit
+def _stress_by_state(F, c, Jg, tau, Ps):
+    """dP/d(G11, G12, G22, G33, eps_v_p,n) at fixed F (5 x 5): P = tau F^-T."""
+    F11, F12, F21, F22, F33 = F[0], F[1], F[2], F[3], F[4]
+    ij = 1.0 / (F11 * F22 - F12 * F21)
+    W11, W12, W21, W22 = F22 * ij, -F21 * ij, -F12 * ij, F11 * ij
+    p, c2 = c[8], c[20]
+    s0, s1, s2, s3 = tau[0] + p, tau[1], tau[2] + p, tau[3] + p
+    for col in range(5):
+        if col < 4:
+            e0, e1, e2, e3, dh = Jg[0, col], Jg[1, col], Jg[2, col], Jg[3, col], 0.0
+        else:
+            e0 = e1 = e2 = e3 = 0.0
+            dh = 1.0
+        mdp, dlc = _dstress(c, e0, e1, e2, e3, 0.0, dh)
+        vol = mdp - c2 / 3.0 * (e0 + e2 + e3)
+        t0 = e0 * c2 + vol + s0 * dlc
+        t1 = e1 * c2 + s1 * dlc
+        t2 = e2 * c2 + vol + s2 * dlc
+        t3 = e3 * c2 + vol + s3 * dlc
+        Ps[0, col] = t0 * W11 + t1 * W21
+        Ps[1, col] = t0 * W12 + t1 * W22
+        Ps[2, col] = t1 * W11 + t2 * W21
+        Ps[3, col] = t1 * W12 + t2 * W22
+        Ps[4, col] = t3 / F33
+
+
+@_jit
+def substepped(i, m, F, Fn, be_n, eps_n, tangent, model, law, P, A, be, eps_out, tau,
+               rho_out, failed, plastic, local, L, Je, Jt, coef, w):
+    """The update of point i in m substeps (rate-independent), overwriting its outputs;
+    ``w`` is the scratch of :func:`substep_scratch`."""
+    Fk, Fid, Gk, Gn, ek, Pk, Ak, bek, epk, tauk, rhok, fk, pk, lk, J, Jn, D, Jg, Ps = w
+    # s_0: G_n = F_n^-1 b^e_n F_n^-T (point() with F_n = I reads b^e_n as G)
+    a11, a12, a21, a22, a33 = Fn[i, 0], Fn[i, 1], Fn[i, 2], Fn[i, 3], Fn[i, 4]
+    ijn = 1.0 / (a11 * a22 - a12 * a21)
+    n11, n12, n21, n22 = a22 * ijn, -a12 * ijn, -a21 * ijn, a11 * ijn
+    c11, c12, c22 = be_n[i, 0], be_n[i, 1], be_n[i, 2]
+    t11, t12 = n11 * c11 + n12 * c12, n11 * c12 + n12 * c22
+    t21, t22 = n21 * c11 + n22 * c12, n21 * c12 + n22 * c22
+    Gk[0, 0] = t11 * n11 + t12 * n12
+    Gk[0, 1] = t11 * n21 + t12 * n22
+    Gk[0, 2] = t21 * n21 + t22 * n22
+    Gk[0, 3] = be_n[i, 3] / (a33 * a33)
+    ek[0] = eps_n[i]
+    for a_ in range(5):
+        Fid[0, a_] = 1.0 if a_ in (0, 3, 4) else 0.0
+        for b_ in range(5):
+            J[a_, b_] = 0.0
+    chained = False     # J != 0: some earlier substep was plastic
+    any_plastic = False
+    for k in range(1, m + 1):
+        f = k / m
+        for a_ in range(5):
+            Fk[0, a_] = Fn[i, a_] + f * (F[i, a_] - Fn[i, a_])
+        mode = (_ALL if k == m else _PARTS) if tangent else 0
+        point(0, Fk, Fid, Gk, ek, mode, model, law, math.inf, Pk, Ak, bek, epk, tauk,
+              rhok, fk, pk, lk, L, Je, Jt, coef)
+        if fk[0]:
+            failed[i], local[i] = True, lk[0]
+            return
+        any_plastic = any_plastic or pk[0]
+        step_chain = tangent and pk[0] and k < m   # the state's derivative is needed
+        if step_chain or (tangent and k == m and chained):
+            _trial_strain_by_G(Fk[0], L, Gk[0, 3], Jg)
+        if tangent and k == m and chained:   # A = dP/dF_m|s + dP/ds_(m-1) J_(m-1)
+            _stress_by_state(Fk[0], coef, Jg, tauk[0], Ps)
+            for a_ in range(5):
+                for b_ in range(5):
+                    acc = Ak[0, a_, b_]
+                    for c in range(5):
+                        acc += Ps[a_, c] * J[c, b_]
+                    Ak[0, a_, b_] = acc
+        # the new state G_k = F_k^-1 b^e_k F_k^-T (unchanged where the substep is elastic)
+        if pk[0]:
+            _new_G(Fk[0], bek[0], Gn)
+            if step_chain:
+                _state_jacobian(Fk[0], bek[0], Gn[0], coef, Je, Jg, D)
+                for a_ in range(5):
+                    for b_ in range(5):
+                        acc = f * D[a_, b_]
+                        for c in range(5):
+                            acc += D[a_, 5 + c] * J[c, b_]
+                        Jn[a_, b_] = acc
+                for a_ in range(5):
+                    for b_ in range(5):
+                        J[a_, b_] = Jn[a_, b_]
+                chained = True
+            for a_ in range(4):
+                Gk[0, a_] = Gn[0, a_]
+            ek[0] = epk[0]
+    for a_ in range(5):
+        P[i, a_] = Pk[0, a_]
+        if tangent:
+            for b_ in range(5):
+                A[i, a_, b_] = Ak[0, a_, b_]
+    for a_ in range(4):
+        be[i, a_] = bek[0, a_]
+        tau[i, a_] = tauk[0, a_]
+    eps_out[i], rho_out[i] = epk[0], rhok[0]
+    plastic[i], failed[i], local[i] = any_plastic, False, False
+
+
+@_jit
+def _new_G(F, be, out):
+    """G = F^-1 b^e F^-T into the first row of ``out``."""
+    F11, F12, F21, F22, F33 = F[0], F[1], F[2], F[3], F[4]
+    ij = 1.0 / (F11 * F22 - F12 * F21)
+    i11, i12, i21, i22 = F22 * ij, -F12 * ij, -F21 * ij, F11 * ij
+    t11 = i11 * be[0] + i12 * be[1]
+    t12 = i11 * be[1] + i12 * be[2]
+    t21 = i21 * be[0] + i22 * be[1]
+    t22 = i21 * be[1] + i22 * be[2]
+    out[0, 0] = t11 * i11 + t12 * i12
+    out[0, 1] = t11 * i21 + t12 * i22
+    out[0, 2] = t21 * i21 + t22 * i22
+    out[0, 3] = be[3] / (F33 * F33)
+
+
+@_jit
+def substep_scratch():
+    return (np.empty((1, 5)), np.empty((1, 5)), np.empty((1, 4)), np.empty((1, 4)), np.empty(1),
+            np.empty((1, 5)), np.empty((1, 5, 5)), np.empty((1, 4)), np.empty(1),
+            np.empty((1, 4)), np.empty(1), np.zeros(1, np.bool_), np.zeros(1, np.bool_),
+            np.zeros(1, np.bool_), np.empty((5, 5)), np.empty((5, 5)), np.empty((5, 10)),
+            np.empty((4, 4)), np.empty((5, 5)))
+
+
 @njit(cache=True, nogil=True, parallel=True, error_model="numpy")
-def _kernel(F, Fn, be_n, eps_n, tangent, model, law, rr, P, A, be, eps_out, tau, rho_out,
-            failed, plastic, local):
+def _kernel(F, Fn, be_n, eps_n, tangent, model, law, rr, msub, P, A, be, eps_out, tau,
+            rho_out, failed, plastic, local):
     """All points, in 64 blocks spread over numba's threads."""
     n = F.shape[0]
     nblocks = 64
@@ -409,7 +683,12 @@ def _kernel(F, Fn, be_n, eps_n, tangent, model, law, rr, P, A, be, eps_out, tau,
         L = np.empty((3, 3))
         Je = np.empty((4, 5))
         Jt = np.empty((4, 5))
+        coef = np.zeros(24)
+        w = substep_scratch()
         for i in range(blk * n // nblocks, (blk + 1) * n // nblocks):
             point(i, F, Fn, be_n, eps_n, tangent, model, law, rr, P, A, be, eps_out, tau,
-                  rho_out, failed, plastic, local, L, Je, Jt)
+                  rho_out, failed, plastic, local, L, Je, Jt, coef)
+            if msub > 1 and (plastic[i] or local[i]) and not math.isfinite(rr):
+                substepped(i, msub, F, Fn, be_n, eps_n, tangent, model, law, P, A, be,
+                           eps_out, tau, rho_out, failed, plastic, local, L, Je, Jt, coef, w)
 
