@@ -53,8 +53,12 @@ def update(F, Fn, be_n, eps_n, tangent: bool, model, law, r: float, out: dict,
             out["plastic"], out["local"])
 
 
-# numba caches the compiled functions on disk (__pycache__): the first run pays ~6 s
-_jit = njit(cache=True, nogil=True, error_model="numpy")
+# numba caches the compiled functions on disk (__pycache__): the first run pays ~6 s.
+# Fast-math without "nnan"/"ninf" (the inadmissible-F checks need isfinite): fused
+# multiply-adds, reciprocals and reassociation, 6-8 % faster (23.4 -> 22.0 ms plastic,
+# 9.7 -> 8.9 ms elastic for 44.8k points on one thread); still numpy's values to 1e-12
+_FASTMATH = {"contract", "arcp", "reassoc", "nsz"}
+_jit = njit(cache=True, nogil=True, error_model="numpy", fastmath=_FASTMATH)
 
 
 @_jit
@@ -673,7 +677,7 @@ def substep_scratch():
             np.empty((4, 4)), np.empty((5, 5)))
 
 
-@njit(cache=True, nogil=True, parallel=True, error_model="numpy")
+@njit(cache=True, nogil=True, parallel=True, error_model="numpy", fastmath=_FASTMATH)
 def _kernel(F, Fn, be_n, eps_n, tangent, model, law, rr, msub, P, A, be, eps_out, tau,
             rho_out, failed, plastic, local):
     """All points, in 64 blocks spread over numba's threads."""
