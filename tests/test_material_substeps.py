@@ -114,3 +114,27 @@ def test_the_case_keys_reach_the_material():
     mat = build_material(case)
     assert (mat.substep_size, mat.max_substeps) == (0.005, 12)
     assert mat.substep_count(0.05) == 10
+
+
+def test_substeps_take_out_the_step_size_error_of_a_non_proportional_path():
+    """Compression (lambda_z 1 -> 0.7), then shear (F_rz 0 -> 0.3) in 10 steps: one return
+    per step misses the 4000-step stress by 4.3 % (first order: 2.1 % with 20 steps),
+    10 substeps by 0.42 %."""
+    def F_of(t):
+        return np.array([[1.0, 0.3 * max(t - 1.0, 0.0), 0.0, 1.0 - 0.3 * min(t, 1.0), 1.0]])
+
+    def stress(steps, substep_size):
+        mat = foam(substep_size=substep_size)
+        state = mat.initial_state(1)
+        ts = np.linspace(0.0, 2.0, steps + 1)
+        for t0, t1 in zip(ts[:-1], ts[1:]):
+            upd = mat.update(F_of(t1), state, tangent=False, dt=t1 - t0)
+            assert not upd.failed.any()
+            state = upd.state
+        return upd.P[0]
+
+    ref = stress(4000, 0.0)
+    err = {sub: np.linalg.norm(stress(10, sub) - ref) / np.linalg.norm(ref)
+           for sub in (0.0, 0.02)}
+    assert 0.03 < err[0.0] < 0.06
+    assert err[0.02] < 0.12 * err[0.0]
