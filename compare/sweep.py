@@ -366,9 +366,11 @@ def _progress_bar(total: int, quiet: bool):
 
 
 def _collect(submit, tasks: list, workers: int, rows: dict, progress: _Progress,
-             save) -> bool:
+             save, run_dir_of) -> bool:
     """Run ``tasks`` ((combination, method) pairs) with at most ``workers`` in flight,
     recording each row (``save()`` after each); returns whether it was interrupted.
+    ``run_dir_of(combination)`` is its run directory, read where a worker returned no
+    row.
 
     Tasks are handed out one at a time as workers free up, so that on the first Ctrl-C
     nothing new starts while the running ones stop and record their state (a local
@@ -397,9 +399,9 @@ def _collect(submit, tasks: list, workers: int, rows: dict, progress: _Progress,
                         combo, method = running.pop(fut)
                         try:
                             row = fut.result()
-                        except Exception as e:  # the worker itself died or the cluster failed
-                            row = {"method": method, "status": "failed", "run": combo.name,
-                                   "reason": f"{type(e).__name__}: {e}"}
+                        except BaseException as e:  # the worker died, was interrupted
+                            # outside run_task, or the cluster failed: what its run wrote
+                            row = _lost_row(run_dir_of(combo), method, e)
                         row.update(dict(combo.values))
                         rows[combo.name, method] = row
                         save()
@@ -411,6 +413,17 @@ def _collect(submit, tasks: list, workers: int, rows: dict, progress: _Progress,
                 log.warning("sweep: interrupted; waiting for the %d running runs to stop "
                             "(Ctrl-C again to abandon them)", len(running))
     return interrupted
+
+
+def _lost_row(run_dir: Path, method: str, error: BaseException) -> dict:
+    """The row of a run whose worker returned none: its run.json where that says
+    finished, else status "failed" ("interrupted" for a signal) with the error."""
+    row = read_run(run_dir, method)
+    if row is not None and row.get("status") == FINISHED:
+        return row
+    status = "failed" if isinstance(error, Exception) else "interrupted"
+    return {**(row or {"method": method, "run": run_dir.name}), "status": status,
+            "reason": f"{type(error).__name__}: {error}"}
 
 
 def run_sweep(case_path: str | Path, vary: dict[str, list[str]],
@@ -507,7 +520,8 @@ def run_sweep(case_path: str | Path, vary: dict[str, list[str]],
             with _progress_bar(len(pending), quiet) as bar:
                 progress.bar = bar
                 interrupted = _collect(submit, pending, ex.workers, rows, progress,
-                                       lambda: write_sweep_csv(csv_path, ordered(), keys))
+                                       lambda: write_sweep_csv(csv_path, ordered(), keys),
+                                       lambda combo: out / combo.name)
         if interrupted:
             log.warning("sweep interrupted: %d of %d runs recorded in %s; run the same sweep "
                         "again to resume", progress.done, len(pending), csv_path)

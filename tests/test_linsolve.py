@@ -150,7 +150,18 @@ def test_krylov_reuse_solves_nearby_matrices_without_factorizing(kind):
     """With krylov_reuse, matrices of the same pattern that differ a little from the
     factorized one are solved to KRYLOV_TOL by the preconditioned Krylov iteration (no
     new factorization); a matrix far from it gets new factors; off (0), every solve
-    factorizes."""
+    factorizes.
+
+    MKL runs on one thread here: on two, with the other core busy, pardiso's CGS
+    reported the far matrix solved in one iteration in 2 of 6 runs (its answer right,
+    so MKL must have refactorized unreported), which makes the count untestable."""
+    from threadpoolctl import threadpool_limits
+
+    with threadpool_limits(limits=1):
+        _krylov_reuse_checks(kind)
+
+
+def _krylov_reuse_checks(kind):
     rng = np.random.default_rng(7)
     K = _stencil_matrix(30, 1.5)
     solver = LinearSolver(kind, krylov_reuse=8)

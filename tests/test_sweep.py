@@ -341,7 +341,37 @@ def test_ctrl_c_while_a_finished_run_is_recorded_loses_no_row():
         if len(saves) == 1:
             os.kill(os.getpid(), signal.SIGINT)
 
-    interrupted = _collect(submit, [(c, "fem") for c in combos], 1, rows, _Progress(3), save)
+    interrupted = _collect(submit, [(c, "fem") for c in combos], 1, rows, _Progress(3), save,
+                           lambda combo: Path("/nonexistent") / combo.name)
     assert interrupted
     assert submitted == [combos[0].name]  # nothing new started after the Ctrl-C
     assert rows[combos[0].name, "fem"]["status"] == "finished" and saves == [1]
+
+
+def test_a_worker_interrupted_outside_its_run_loses_no_row(tmp_path):
+    """A future that raises KeyboardInterrupt or CancelledError (BaseExceptions: a
+    worker hit by the SIGINT after run_task returned, a cancelled cluster task) still
+    gives a row: its run.json's where that says finished, else "interrupted"."""
+    import asyncio
+    import concurrent.futures as cf
+
+    from compare.sweep import _collect, _Progress
+
+    combos = combinations({"mesh.size": ["10", "5"]})
+    done = tmp_path / combos[0].name / "fem"
+    done.mkdir(parents=True)
+    (done / "run.json").write_text(json.dumps({"status": "finished", "steps": 3}))
+    errors = {combos[0].name: KeyboardInterrupt(), combos[1].name: asyncio.CancelledError()}
+
+    def submit(combo, method):
+        fut = cf.Future()
+        fut.set_exception(errors[combo.name])
+        return fut
+
+    rows = {}
+    _collect(submit, [(c, "fem") for c in combos], 1, rows, _Progress(2), lambda: None,
+             lambda combo: tmp_path / combo.name)
+    assert rows[combos[0].name, "fem"]["status"] == "finished"
+    assert rows[combos[0].name, "fem"]["steps"] == 3
+    assert rows[combos[1].name, "fem"]["status"] == "interrupted"
+    assert "CancelledError" in rows[combos[1].name, "fem"]["reason"]
