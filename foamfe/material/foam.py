@@ -142,6 +142,8 @@ class CrushableFoam:
         :math:`x = (x_{tr} + r\\, x_\\infty)/(1 + r)`, between the trial (x_tr, r = 0)
         and the rate-independent return (x_∞, r → ∞); the tangent blends alike. The state
         then lies outside the yield surface by an overstress that relaxes with time η.
+        With a ``substep_size`` > 0, plastic points return in
+        :meth:`substep_count` (dt) substeps of F, tangent chained through them.
 
         Pure: ``state`` is not modified. Points where the kinematics is inadmissible
         (det F <= 0, F_TT <= 0, non-finite) or the return mapping fails even with
