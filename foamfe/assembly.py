@@ -42,10 +42,10 @@ class PointOperator:
     offset : (c,) constant part ``y0`` (the identity for F).
     D_test : (n, c, 2k) operator of the test functions if it differs from ``D``
         (Petrov-Galerkin: r = sum w D_test^T s, K = sum w D_test^T C D).
-    rows : for the deformation gradient on six-node rows, its distinct rows (dN/dR,
-        dN/dZ, N/R) as (n, 3, 6) arrays of the trial and of the test functions: D holds
-        each twice among zeros, and the compiled kernels read these instead (a third of
-        the memory traffic).
+    rows : for the deformation gradient, its distinct rows (dN/dR, dN/dZ, N/R) as
+        (n, 3, k) arrays of the trial and of the test functions: D holds each twice among
+        zeros, and the compiled kernels of F and of the residual read these instead (a
+        third of the memory traffic), as does the tangent of six-node rows.
     """
 
     def __init__(self, points: PointSet, D: np.ndarray, offset: np.ndarray | None = None,
@@ -88,10 +88,8 @@ class PointOperator:
         test = (points.dN_dR, points.dN_dZ) if points.dN_dR_test is None \
             else (points.dN_dR_test, points.dN_dZ_test)
         D_test = None if points.dN_dR_test is None else operator(*test)
-        rows = None
-        if k == 6:  # what the compiled kernels specialize
-            rows = tuple(np.ascontiguousarray(np.stack([dR, dZ, n_R], axis=1))
-                         for dR, dZ in ((points.dN_dR, points.dN_dZ), test))
+        rows = tuple(np.ascontiguousarray(np.stack([dR, dZ, n_R], axis=1))
+                     for dR, dZ in ((points.dN_dR, points.dN_dZ), test))
         return cls(points, operator(points.dN_dR, points.dN_dZ), _IDENTITY_F, D_test, rows)
 
     @classmethod

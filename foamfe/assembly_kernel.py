@@ -9,10 +9,9 @@ Groups share nodes, so their additions into the CSR data conflict; both row leng
 added in conflict-free levels (``foamfe.assembly._conflict_free_levels``: stripes of
 groups, two threads per level, the few clashing groups last on one): short (FEM) rows
 are computed over the threads, then scattered so; long (EFG) rows, too large to buffer,
-are added as they are computed. The deformation
-gradient on six-node rows (FEM's TRI6 cells) has kernels of its own, which read its
-three distinct rows (``PointOperator.rows``) instead of D and keep each row of K in
-registers. Switched by :mod:`foamfe.kernels`; importing this module imports numba.
+are added as they are computed. F and the residual of the deformation gradient read
+its three distinct rows (``PointOperator.rows``) instead of D; on six-node rows (FEM's
+TRI6 cells) its tangent does too, keeping each row of K in registers. Switched by :mod:`foamfe.kernels`; importing this module imports numba.
 """
 
 from __future__ import annotations
@@ -98,12 +97,13 @@ def local_matrices_tri6(G, T, w, C, group, groups, out):
 
 
 @njit(cache=True, nogil=True, parallel=True, error_model="numpy")
-def point_values_tri6(G, dofs, group, u, out):
-    """:func:`point_values` of the deformation gradient from its distinct rows G."""
+def point_values_rows(G, dofs, group, u, out):
+    """:func:`point_values` of the deformation gradient from its distinct rows G
+    (n, 3, k), any row length k."""
     for p in prange(G.shape[0]):
         row = dofs[p // group]
         f0 = f1 = f2 = f3 = f4 = 0.0
-        for i in range(6):
+        for i in range(G.shape[2]):
             ur, uz = u[row[2 * i]], u[row[2 * i + 1]]
             f0 += G[p, 0, i] * ur
             f1 += G[p, 1, i] * ur
@@ -114,16 +114,18 @@ def point_values_tri6(G, dofs, group, u, out):
 
 
 @njit(cache=True, nogil=True, parallel=True, error_model="numpy")
-def local_vectors_tri6(T, w, s, group, groups, out):
-    """:func:`local_vectors` of the deformation gradient from its distinct test rows T."""
+def local_vectors_rows(T, w, s, group, groups, out):
+    """:func:`local_vectors` of the deformation gradient from its distinct test rows T
+    (n, 3, k), any row length k."""
+    k = T.shape[2]
     for gi in prange(len(groups)):
         g = groups[gi]
-        for r in range(12):
+        for r in range(2 * k):
             out[gi, r] = 0.0
         for p in range(g * group, (g + 1) * group):
             s0, s1, s2 = w[p] * s[p, 0], w[p] * s[p, 1], w[p] * s[p, 2]
             s3, s4 = w[p] * s[p, 3], w[p] * s[p, 4]
-            for i in range(6):
+            for i in range(k):
                 out[gi, 2 * i] += T[p, 0, i] * s0
                 out[gi, 2 * i] += T[p, 1, i] * s1
                 out[gi, 2 * i] += T[p, 2, i] * s4
@@ -205,7 +207,7 @@ def apply_linear(op, v: np.ndarray) -> np.ndarray:
     out = np.empty(op.D.shape[:2])
     v = np.ascontiguousarray(v, dtype=float)
     if op.rows is not None:
-        point_values_tri6(op.rows[0], op.dofs, op.group, v, out)
+        point_values_rows(op.rows[0], op.dofs, op.group, v, out)
     else:
         point_values(op.D, op.dofs, op.group, v, out)
     return out
@@ -217,7 +219,7 @@ def local_vector(op, s: np.ndarray, groups: np.ndarray | None) -> np.ndarray:
     out = np.empty((len(groups), op.D.shape[2]))
     s = np.ascontiguousarray(s, dtype=float)
     if op.rows is not None:
-        local_vectors_tri6(op.rows[1], op.points.weight, s, op.group, groups, out)
+        local_vectors_rows(op.rows[1], op.points.weight, s, op.group, groups, out)
     else:
         local_vectors(op.D_test, op.points.weight, s, op.group, groups, out)
     return out
@@ -229,7 +231,7 @@ def local_matrix(op, C: np.ndarray, groups: np.ndarray | None) -> np.ndarray:
     m = op.D.shape[2]
     out = np.empty((len(groups), m, m))
     C = np.ascontiguousarray(C)
-    if op.rows is not None:
+    if op.rows is not None and op.rows[0].shape[2] == 6:
         local_matrices_tri6(*op.rows, op.points.weight, C, op.group, groups, out)
     else:
         local_matrices(op.D, op.D_test, op.points.weight, C, op.group, groups, out)
