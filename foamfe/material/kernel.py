@@ -361,7 +361,7 @@ def point(i, F, Fn, be_n, eps_n, tangent, model, law, rr, P, A, be, eps_out, tau
     iF33 = 1.0 / F33
     inv = 1.0 / math.sqrt(dd) if dd > 0.0 else 0.0
     if tangent >= _PARTS:
-        _store(coef, a_v, a_e, a_eta, b_v, b_e, b_eta, a_h, b_h, p, ginv, K, Gm, ev,
+        _store(coef, a_v, a_e, a_eta, b_v, b_e, b_eta, a_h, b_h, p, ginv, K, ev,
                d11, d12, d22, d33, inv, fac, p_tr, c2)
     for a_ in range(4):
         for b_ in range(5):
@@ -427,7 +427,7 @@ def point(i, F, Fn, be_n, eps_n, tangent, model, law, rr, P, A, be, eps_out, tau
 #     dP/dF = dP/dF_m|s + dP/ds_(m-1) J_(m-1),   J_k = (k/m) ds_k/dF_k + ds_k/ds_(k-1) J_(k-1)
 # point() leaves the parts this needs in ``coef`` (when tangent >= _PARTS), in this order:
 # a_v, a_e, a_eta, b_v, b_e, b_eta, a_h, b_h (the linearisation coefficients, a_h and b_h
-# those of eps_v_p,n), p, g^-1, K, G, eps_v of the trial, its deviator d11, d12, d22, d33,
+# those of eps_v_p,n), p, g^-1, K, eps_v of the trial, its deviator d11, d12, d22, d33,
 # 1/|dev eps_tr|, d eta/d ln J, p_tr, 2G g^-1.
 
 @_jit
@@ -442,7 +442,7 @@ def _dstress(c, de0, de1, de2, de3, deta, dh):
     eta = ln E and of eps_v_p,n (the coefficients a_*, b_* of ``point``; a_e, b_v, b_e
     vanish at elastic points)."""
     dev = de0 + de2 + de3
-    nde = (c[13] * de0 + 2.0 * c[14] * de1 + c[15] * de2 + c[16] * de3) * c[17]
+    nde = (c[12] * de0 + 2.0 * c[13] * de1 + c[14] * de2 + c[15] * de3) * c[16]
     mdp = c[0] * dev + c[1] * nde + c[2] * deta + c[6] * dh
     dl = c[3] * dev + c[4] * nde + c[5] * deta + c[7] * dh
     return mdp, dl
@@ -474,8 +474,8 @@ def _state_jacobian(F, be, G, c, Je, Jg, D):
     G = F^-1 b^e F^-T.
     """
     F11, F12, F21, F22, F33 = F[0], F[1], F[2], F[3], F[4]
-    p, ginv, K, ev, fac, p_tr = c[8], c[9], c[10], c[12], c[18], c[19]
-    d11, d12, d22, d33 = c[13], c[14], c[15], c[16]
+    p, ginv, K, ev, fac, p_tr = c[8], c[9], c[10], c[11], c[17], c[18]
+    d11, d12, d22, d33 = c[12], c[13], c[14], c[15]
     ij = 1.0 / (F11 * F22 - F12 * F21)
     W11, W12, W21, W22 = F22 * ij, -F21 * ij, -F12 * ij, F11 * ij   # F^-T
     i11, i12, i21, i22 = W11, W21, W12, W22                         # F^-1
@@ -555,7 +555,7 @@ def _stress_by_state(F, c, Jg, tau, Ps):
     F11, F12, F21, F22, F33 = F[0], F[1], F[2], F[3], F[4]
     ij = 1.0 / (F11 * F22 - F12 * F21)
     W11, W12, W21, W22 = F22 * ij, -F21 * ij, -F12 * ij, F11 * ij
-    p, c2 = c[8], c[20]
+    p, c2 = c[8], c[19]
     s0, s1, s2, s3 = tau[0] + p, tau[1], tau[2] + p, tau[3] + p
     for col in range(5):
         if col < 4:
@@ -583,16 +583,7 @@ def substepped(i, m, F, Fn, be_n, eps_n, tangent, model, law, P, A, be, eps_out,
     ``w`` is the scratch of :func:`substep_scratch`."""
     Fk, Fid, Gk, Gn, ek, Pk, Ak, bek, epk, tauk, rhok, fk, pk, lk, J, Jn, D, Jg, Ps = w
     # s_0: G_n = F_n^-1 b^e_n F_n^-T (point() with F_n = I reads b^e_n as G)
-    a11, a12, a21, a22, a33 = Fn[i, 0], Fn[i, 1], Fn[i, 2], Fn[i, 3], Fn[i, 4]
-    ijn = 1.0 / (a11 * a22 - a12 * a21)
-    n11, n12, n21, n22 = a22 * ijn, -a12 * ijn, -a21 * ijn, a11 * ijn
-    c11, c12, c22 = be_n[i, 0], be_n[i, 1], be_n[i, 2]
-    t11, t12 = n11 * c11 + n12 * c12, n11 * c12 + n12 * c22
-    t21, t22 = n21 * c11 + n22 * c12, n21 * c12 + n22 * c22
-    Gk[0, 0] = t11 * n11 + t12 * n12
-    Gk[0, 1] = t11 * n21 + t12 * n22
-    Gk[0, 2] = t21 * n21 + t22 * n22
-    Gk[0, 3] = be_n[i, 3] / (a33 * a33)
+    _new_G(Fn[i], be_n[i], Gk)
     ek[0] = eps_n[i]
     for a_ in range(5):
         Fid[0, a_] = 1.0 if a_ in (0, 3, 4) else 0.0
@@ -687,7 +678,7 @@ def _kernel(F, Fn, be_n, eps_n, tangent, model, law, rr, msub, P, A, be, eps_out
         L = np.empty((3, 3))
         Je = np.empty((4, 5))
         Jt = np.empty((4, 5))
-        coef = np.zeros(24)
+        coef = np.zeros(20)
         w = substep_scratch()
         for i in range(blk * n // nblocks, (blk + 1) * n // nblocks):
             point(i, F, Fn, be_n, eps_n, tangent, model, law, rr, P, A, be, eps_out, tau,
