@@ -14,6 +14,7 @@ log = logging.getLogger(__name__)
 PIECES = ("kinematics", "material", "contact", "constraints", "assembly", "gather", "linear")
 
 
+
 def _f(x, fmt=".3g") -> str:
     if x is None or (isinstance(x, float) and not np.isfinite(x)):
         return "—"
@@ -105,6 +106,27 @@ def _table(header: list[str], rows: list[list]) -> list[str]:
     return lines + [""]
 
 
+def _case_time_split(cases: dict) -> list[str]:
+    """§3's second table: where each whole run's time went (runs of bench.json files
+    from before the split existed are left out)."""
+    rows = []
+    for name, c in cases.items():
+        for m in ("fem", "efg"):
+            sp = c[m].get("time_split")
+            if not sp:
+                continue
+            asm = sp["kinematics"] + sp["residual"] + sp["tangent"]
+            rows.append([name, m.upper(), c[m]["wall"], sp["setup"], sp["material"], asm,
+                         sp["boundary"], sp["linear"], sp["other"], c[m]["factorizations"],
+                         (sp["material"] + asm) / sp["linear"]])
+    if not rows:
+        return []
+    return ["Where the time of each run went (s; `assembly` is F at the points, the "
+            "residual and the tangent with its free block; `rest` the stepping and "
+            "commits):", ""] + _table(
+        ["case", "method", "wall", "set-up", "material", "assembly", "contact and EBC",
+         "linear", "rest", "factorizations", "(mat+asm)/lin"], rows)
+
 def write_markdown(res: dict, path: Path) -> Path:
     """The benchmark report as Markdown tables (numbers as measured in this run)."""
     L = [f"# Benchmarks ({res['mode']})", "",
@@ -188,6 +210,7 @@ def write_markdown(res: dict, path: Path) -> Path:
         for n, m, why in stopped:
             L += [f"- **{n} {m.upper()} stopped**: {why}"]
         L += [""] if stopped else []
+        L += _case_time_split(cases)
 
     prec = res.get("precision", {})
     if prec:

@@ -23,7 +23,9 @@ def run_solver(case, method: str) -> dict:
     Returns
     -------
     dict: method, status, reason, dofs, setup, solve, wall (= setup + solve), steps,
-    iterations, t, displacement, force (per converged step), final_force, solver.
+    iterations, t, displacement, force (per converged step), final_force,
+    factorizations, time_split (s: set-up, the solver's timed parts, the rest of the
+    solve), solver.
     """
     solver, setup = build_solver(case, method)
     t0 = time.perf_counter()
@@ -35,6 +37,9 @@ def run_solver(case, method: str) -> dict:
            "iterations": solver.total_iterations, "t": [r.t for r in h],
            "displacement": [r.displacement for r in h], "force": [r.force for r in h],
            "final_force": h[-1].force if h and status == "finished" else float("nan"),
+           "factorizations": solver.linear.stats["factorizations"],
+           "time_split": {"setup": setup, **solver.timings,
+                          "other": solve - sum(solver.timings.values())},
            "solver": solver}
     log.info("  %s %-22s %6d DOFs: %s, %d steps, %d iterations, %.2f s (set-up %.2f s), "
              "final force %.5g N", method.upper(), case.case.name, out["dofs"], status,

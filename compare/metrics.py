@@ -357,7 +357,8 @@ def method_metrics(run: MethodRun) -> dict:
     """Cost and load figures of one method (from run.json and curve.csv)."""
     s = run.summary
     m = {k: s.get(k) for k in ("status", "reason", "steps", "newton_iterations", "wall_time",
-                               "dofs", "cells", "points", "lost_ellipticity_points")}
+                               "dofs", "cells", "points", "lost_ellipticity_points",
+                               "factorizations", "time_split")}
     if run.has_curve:
         f, d = run.curve["force"], run.curve["displacement"]
         k = int(np.argmax(np.abs(f)))

@@ -28,6 +28,30 @@ FIGURES = [("curve.png", "Load–displacement curves (lower panel: difference)")
            ("contact_pressure.png", "Along the contact boundary at the final state")]
 
 
+#: run.json's time_split, grouped for the report: (label, parts)
+TIME_GROUPS = [("set-up (s)", ("setup",)), ("material update (s)", ("material",)),
+               ("assembly: F, residual, tangent (s)", ("kinematics", "residual", "tangent")),
+               ("contact and boundary terms (s)", ("boundary",)),
+               ("linear solves (s)", ("linear",)), ("writing results (s)", ("output",)),
+               ("the rest (s)", ("other",))]
+
+
+def _time_rows(runs: list[dict]) -> list[list[str]]:
+    """Rows of the cost table: factorizations and where the wall time went, each part
+    with its share (runs without a time split, from before it existed, get dashes)."""
+    rows = [["factorizations"] + [fmt(r.get("factorizations")) for r in runs]]
+    for label, parts in TIME_GROUPS:
+        cells = []
+        for r in runs:
+            split, wall = r.get("time_split"), r.get("wall_time")
+            if not split or not wall:
+                cells.append("–")
+                continue
+            x = sum(split.get(p, 0.0) for p in parts)
+            cells.append(f"{x:.3g} ({100 * x / wall:.0f} %)")
+        rows.append([label] + cells)
+    return rows
+
 def software_versions() -> dict[str, str]:
     """Versions of python, numpy, scipy, scikit-fem, meshio, matplotlib and foamfe."""
     import importlib
@@ -133,8 +157,9 @@ def report_blocks(out: Path, metrics: dict, case_data: dict | None) -> list[tupl
             ("final_force", "final force (N)"), ("peak_force", "peak force (N)"),
             ("peak_displacement", "at displacement (mm)"), ("snapshots", "field snapshots")]
     order = list(methods)
-    b.append(("table", ["quantity"] + [m.upper() for m in order],
-              [[label] + [fmt(methods[m].get(k)) for m in order] for k, label in keys]))
+    rows = [[label] + [fmt(methods[m].get(k)) for m in order] for k, label in keys]
+    rows += _time_rows([methods[m] for m in order])
+    b.append(("table", ["quantity"] + [m.upper() for m in order], rows))
 
     cmp = metrics.get("comparison")
     if cmp:

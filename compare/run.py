@@ -166,6 +166,7 @@ def run_method(case, method: str, mesh, out: Path, quiet: bool = False,
             disc = build_discretization(case, mesh, method)
             material = build_material(case)
             solver = Solver(build_problem(case, disc, material), solver_settings(case))
+            setup = time.perf_counter() - t0
         except (KeyboardInterrupt, _Terminated) as err:
             name = "SIGINT" if isinstance(err, KeyboardInterrupt) else "SIGTERM"
             log.warning("%s: %s while setting up; nothing written", method.upper(), name)
@@ -187,20 +188,23 @@ def run_method(case, method: str, mesh, out: Path, quiet: bool = False,
                        "steps": solver.step, "newton_iterations": solver.total_iterations,
                        "wall_time": wall0, "dofs": disc.ndofs, "cells": len(mesh.cells),
                        "points": disc.volume.size}
+            t_out = time.perf_counter()
             writer.write_summary(summary)
             if data is None:
                 writer.write_fields(0.0, solver.u, point_fields(solver),
                                     node_fields(solver))
             committed = _frozen(solver.checkpoint())  # state of the last curve row
+            output = time.perf_counter() - t_out  # seconds spent writing results
         every = case.output.checkpoint_every
         bar = _progress(quiet)
 
         stabilized = case.solver.stabilization > 0
 
         def on_step(rec):
-            nonlocal committed
+            nonlocal committed, output
             with guard.deferred():
-                wall = wall0 + time.perf_counter() - t0
+                t_out = time.perf_counter()
+                wall = wall0 + t_out - t0
                 committed = _frozen(solver.checkpoint())
                 row = {"t": rec.t, "displacement": rec.displacement, "force": rec.force,
                        "newton_iters": rec.iterations, "wall_time": wall, "step": rec.step,
@@ -213,8 +217,12 @@ def run_method(case, method: str, mesh, out: Path, quiet: bool = False,
                                         node_fields(solver))
                 if every and rec.step % every == 0:
                     writer.save_checkpoint({**committed, "wall_time": wall})
+                now = time.perf_counter()
+                output += now - t_out
+                wall = wall0 + now - t0
                 summary.update(steps=rec.step, newton_iterations=solver.total_iterations,
-                               wall_time=wall, **solver.linear.stats)
+                               wall_time=wall, **solver.linear.stats,
+                               time_split=time_split(solver, setup, output, wall))
             if bar is not None:
                 bar.update(rec.t - bar.n)
 
@@ -229,8 +237,10 @@ def run_method(case, method: str, mesh, out: Path, quiet: bool = False,
             if bar is not None:
                 bar.close()
         with guard.deferred():
-            summary.update(status=status, reason=reason,
-                           wall_time=wall0 + time.perf_counter() - t0,
+            wall = wall0 + time.perf_counter() - t0
+            summary.update(status=status, reason=reason, wall_time=wall,
+                           **solver.linear.stats,
+                           time_split=time_split(solver, setup, output, wall),
                            lost_ellipticity_points=lost_ellipticity(solver))
             if status != "finished":
                 writer.save_checkpoint({**committed, "wall_time": summary["wall_time"]})
@@ -245,6 +255,17 @@ def run_method(case, method: str, mesh, out: Path, quiet: bool = False,
         status, reason, summary["steps"], summary["newton_iterations"], summary["wall_time"],
         summary["dofs"])
     return summary
+
+
+def time_split(solver, setup: float, output: float, wall: float) -> dict[str, float]:
+    """run.json's ``time_split``: the wall seconds of each part of the solve
+    (:attr:`foamfe.solver.Solver.timings`), of this process's set-up (discretization and
+    problem) and of its writing of curve rows, fields and checkpoints up to the last
+    step, and ``other``, the rest of ``wall``: stepping and commits, the set-up and
+    output of the earlier processes of a restarted run."""
+    split = {"setup": setup, "output": output, **solver.timings}
+    split["other"] = wall - sum(split.values())
+    return split
 
 
 def lost_ellipticity(solver) -> int:

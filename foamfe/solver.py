@@ -8,8 +8,10 @@ when a step has converged; a failed step leaves no trace.
 
 from __future__ import annotations
 
+import contextlib
 import functools
 import logging
+import time
 from dataclasses import dataclass, field
 from typing import Callable, Protocol
 
@@ -119,8 +121,19 @@ class StepRecord:
     viscous_work: float = 0.0  # work of the viscous forces so far (N mm, over 2 pi)
 
 
+#: the parts of a solve that :attr:`Solver.timings` times
+TIMED_PARTS = ("kinematics", "material", "boundary", "residual", "tangent", "linear")
+
+
 class Solver:
-    """Newton's method with adaptive load stepping for one :class:`Problem`."""
+    """Newton's method with adaptive load stepping for one :class:`Problem`.
+
+    :attr:`timings` sums the wall seconds of each part of the solve over the run
+    (:data:`TIMED_PARTS`: F at the points and its check, the material update, the
+    boundary terms' forces and derivatives, the residual's assembly, the tangent's
+    assembly with its free block, the linear solves), rejected line-search trials and
+    failed steps included: what the run spent where.
+    """
 
     def __init__(self, problem: Problem, settings: SolverSettings = SolverSettings()):
         self.problem = problem
@@ -132,6 +145,8 @@ class Solver:
         ops.update({term.name: term.operator for term in problem.terms})
         self.assembly = Assembly(self.ndofs, ops)
         self.linear = LinearSolver(settings.linear_solver, settings.krylov_reuse)
+        self.timings = dict.fromkeys(TIMED_PARTS, 0.0)
+        self._timing: str | None = None  # the part being timed
         free = np.ones(self.ndofs, dtype=bool)
         free[problem.fixed_dofs] = False
         self.free = np.flatnonzero(free)
@@ -162,6 +177,19 @@ class Solver:
             self._diagonal = np.flatnonzero(a.indices == rows)
             assert len(self._diagonal) == self.ndofs, "the pattern lacks diagonal entries"
 
+    @contextlib.contextmanager
+    def _timed(self, part: str):
+        """Add the block's wall time to ``timings[part]``; parts never nest, so none
+        is counted twice."""
+        if self._timing is not None:
+            raise RuntimeError(f"timing {part!r} inside {self._timing!r} would count it twice")
+        self._timing, t0 = part, time.perf_counter()
+        try:
+            yield
+        finally:
+            self.timings[part] += time.perf_counter() - t0
+            self._timing = None
+
     # --- residual and tangent -------------------------------------------------------
     def _submatrix_map(self, keep: np.ndarray):
         """Positions in the global CSR data of the block K[keep][:, keep], computed once
@@ -191,15 +219,17 @@ class Solver:
         evaluations (converged iterates, rejected line-search trials) never need it,
         and for EFG the assembly of K is the largest cost of an iteration.
         """
-        F = self.volume.apply(u)
-        J = (F[:, 0] * F[:, 3] - F[:, 1] * F[:, 2]) * F[:, 4]
+        with self._timed("kinematics"):
+            F = self.volume.apply(u)
+            J = (F[:, 0] * F[:, 3] - F[:, 1] * F[:, 2]) * F[:, 4]
         if not np.all(J > 0):
             i = int(np.argmin(J))
             pts = self.problem.disc.volume
             raise StepFailed(f"inverted cell: J = {J[i]:.3g} <= 0 at point {i} "
                              f"(R = {pts.R[i]:.4g}, Z = {pts.Z[i]:.4g})", pts.X[i])
-        upd = self.problem.material.update(F, self.state, tangent=True, dt=t - self.t,
-                                           guess=self._guess)
+        with self._timed("material"):
+            upd = self.problem.material.update(F, self.state, tangent=True, dt=t - self.t,
+                                               guess=self._guess)
         if np.any(upd.failed):
             i = int(np.flatnonzero(upd.failed)[0])
             pts = self.problem.disc.volume
@@ -208,20 +238,24 @@ class Solver:
                              pts.X[i])
         self._guess = upd.multiplier
         vectors, matrices = {}, {"volume": upd.A}
-        for term in self.problem.terms:
-            vectors[term.name], matrices[term.name] = term.evaluate(term.operator.apply(u), t)
-        f_int = self.assembly.vector({"volume": upd.P})
-        f_ext = self.assembly.vector(vectors)  # what the boundary terms apply, as -forces
-        R = f_int + f_ext
+        with self._timed("boundary"):
+            for term in self.problem.terms:
+                vectors[term.name], matrices[term.name] = term.evaluate(
+                    term.operator.apply(u), t)
+        with self._timed("residual"):
+            f_int = self.assembly.vector({"volume": upd.P})
+            f_ext = self.assembly.vector(vectors)  # what the boundary terms apply, as -forces
+            R = f_int + f_ext
         c, dt = self._damping, t - self.t
         damped = c is not None and dt > 0  # pseudo-viscous stabilization (not in predictor)
         if damped:
             R += c * (u - self.u) / dt
 
         def tangent() -> sp.csr_matrix:
-            K = self.assembly.matrix(matrices)
-            if damped:
-                K.data[self._diagonal] += c / dt
+            with self._timed("tangent"):
+                K = self.assembly.matrix(matrices)
+                if damped:
+                    K.data[self._diagonal] += c / dt
             return K
         ref = max(np.linalg.norm(f_int[self.problem.fixed_dofs]), np.linalg.norm(f_ext),
                   self._force_floor)
@@ -353,9 +387,14 @@ class Solver:
             try:
                 du = np.zeros_like(u)
                 if reuse:
-                    du[free] = -self.linear.resolve(R[free])
+                    with self._timed("linear"):
+                        du[free] = -self.linear.resolve(R[free])
                 else:
-                    du[free] = -self.linear.solve(self._free_part(K()), R[free])
+                    Kf = K()
+                    with self._timed("tangent"):
+                        Kf = self._free_part(Kf)
+                    with self._timed("linear"):
+                        du[free] = -self.linear.solve(Kf, R[free])
             except np.linalg.LinAlgError as err:
                 raise StepFailed(f"linear solve failed: {err}") from None
             if s.line_search:
@@ -406,7 +445,9 @@ class Solver:
         try:
             K = self._evaluate(self.u, self.t)[1]()
             rhs = K[self.free][:, p.fixed_dofs] @ du_c
-            u[self.free] -= self.linear.solve(self._free_part(K), rhs)
+            Kf = self._free_part(K)
+            with self._timed("linear"):
+                u[self.free] -= self.linear.solve(Kf, rhs)
         except (StepFailed, np.linalg.LinAlgError):
             return self.u.copy()  # fall back to the plain start value
         return u
@@ -525,6 +566,9 @@ class Solver:
         out = {"u": self.u, "du_last": self.du_last, "dt_last": self.dt_last, "t": self.t,
                "dt": self.dt, "step": self.step, "total_iterations": self.total_iterations,
                "viscous_work": self.viscous_work, "damping_scale": self.damping_scale}
+        # the run's counts so far, so that a restarted run's summary covers all of it
+        out.update({f"timing:{k}": v for k, v in self.timings.items()})
+        out.update({f"linear:{k}": v for k, v in self.linear.stats.items()})
         if self.multiplier is not None:
             out["multiplier"] = self.multiplier
         for k, v in vars(self.state).items():
@@ -543,6 +587,10 @@ class Solver:
         self.total_iterations = int(data["total_iterations"])
         self.viscous_work = float(data.get("viscous_work", 0.0))
         self.damping_scale = float(data.get("damping_scale", self.damping_scale))
+        for k in self.timings:
+            self.timings[k] = float(data.get(f"timing:{k}", 0.0))
+        for k in self.linear.stats:
+            self.linear.stats[k] = int(data.get(f"linear:{k}", 0))
         self.state = MaterialState(**{k: np.array(data[f"state.{k}"]) for k in vars(self.state)})
         self.tangent = self._ellipticity = None
         self.multiplier = np.array(data["multiplier"]) if "multiplier" in data else None

@@ -27,6 +27,7 @@ import pytest
 from compare.run import run_method
 from foamfe.case import build_mesh, load_case
 from foamfe.linsolve import pardiso_available
+from foamfe.solver import TIMED_PARTS
 
 CASES = Path(__file__).resolve().parents[1] / "cases"
 
@@ -72,6 +73,10 @@ def run(name: str, method: str, out: Path, overrides=()) -> tuple[dict, dict[str
         rows = list(csv.DictReader(f))
     curve = {k: np.array([float(r[k]) for r in rows]) for k in rows[0]} if rows else {}
     assert on_disk["status"] == summary["status"]
+    split = on_disk["time_split"]   # where the wall time went, none of it counted twice
+    assert set(split) == {"setup", "output", *TIMED_PARTS, "other"}
+    assert min(split.values()) >= 0.0
+    assert sum(split.values()) == pytest.approx(on_disk["wall_time"], rel=1e-9)
     return summary, curve
 
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import time
 from pathlib import Path
 
 import numpy as np
@@ -11,7 +12,7 @@ import pytest
 from foamfe.case import build_material, build_mesh, load_case
 from foamfe.fem import fem_discretization
 from foamfe.problem import build_problem, solver_settings
-from foamfe.solver import Solver
+from foamfe.solver import TIMED_PARTS, Solver
 
 CASE = Path(__file__).resolve().parents[1] / "cases" / "verify" / "homogeneous_compression.toml"
 
@@ -123,10 +124,27 @@ def test_a_restart_from_a_checkpoint_continues_the_same_run():
     data = {k: np.array(v) for k, v in first.checkpoint().items()}  # as the npz keeps it
     resumed = _solver(40, "solver.tol=1e-9")
     resumed.restore(data)
+    assert resumed.timings == first.timings  # the counts continue from the checkpoint
     later = _forces(resumed)
     assert [r.iterations for r in resumed.history] == \
         [r.iterations for r in whole.history[15:]]
     assert later == pytest.approx(forces[15:], rel=1e-9)
+    assert resumed.linear.stats == whole.linear.stats
+
+
+def test_the_timings_split_the_run_without_counting_twice():
+    """Every timed part of a contact run takes time, together less than the run; a part
+    timed inside another, which would count twice, is refused."""
+    solver = _solver(40, "solver.tol=1e-9")
+    t0 = time.perf_counter()
+    _forces(solver)
+    wall = time.perf_counter() - t0
+    assert set(solver.timings) == set(TIMED_PARTS)
+    assert all(v > 0 for v in solver.timings.values()), solver.timings
+    assert sum(solver.timings.values()) < wall
+    with solver._timed("linear"):
+        with pytest.raises(RuntimeError, match="count it twice"):
+            solver._evaluate(solver.u, solver.t)[1]()
 
 
 def test_the_free_block_is_gathered_with_a_truthful_sorted_flag():
