@@ -254,6 +254,9 @@ def run_method(case, method: str, mesh, out: Path, quiet: bool = False,
         "%s: %s (%s) — %d steps, %d Newton iterations, %.2f s, %d DOFs", method.upper(),
         status, reason, summary["steps"], summary["newton_iterations"], summary["wall_time"],
         summary["dofs"])
+    if "time_split" in summary:
+        log.info("%s: time (s) %s", method.upper(), ", ".join(
+            f"{k} {v:.3g}" for k, v in summary["time_split"].items()))
     return summary
 
 
