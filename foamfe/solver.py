@@ -208,7 +208,8 @@ class Solver:
             return K
         pos, indices, indptr, is_sorted = self._free_block
         n = len(self.free)
-        Kf = sp.csr_matrix((K.data[pos], indices, indptr), shape=(n, n))
+        with self._timed("tangent"):
+            Kf = sp.csr_matrix((K.data[pos], indices, indptr), shape=(n, n))
         Kf.has_sorted_indices = is_sorted
         return Kf
 
@@ -390,9 +391,7 @@ class Solver:
                     with self._timed("linear"):
                         du[free] = -self.linear.resolve(R[free])
                 else:
-                    Kf = K()
-                    with self._timed("tangent"):
-                        Kf = self._free_part(Kf)
+                    Kf = self._free_part(K())
                     with self._timed("linear"):
                         du[free] = -self.linear.solve(Kf, R[free])
             except np.linalg.LinAlgError as err:
