@@ -192,6 +192,9 @@ def headline(res: dict) -> dict:
         "fem_iteration_speedup_vs_felupe": big.get("iteration_speedup", nan),
         "fem_overhead_to_solve": split.get("fem_overhead_to_solve", nan),
         "efg_to_fem_time": ind.get("efg_to_fem_time", nan),
+        # EFG/FEM if all but EFG's linear solves cost nothing: the floor the LU sets
+        "efg_linear_to_fem_time": (ind["efg"]["time_split"]["linear"] / ind["fem"]["wall"]
+                                   if "time_split" in ind.get("efg", {}) else nan),
         "efg_to_fem_time_best_lever": min(lever, default=nan),
         "efg_to_fem_time_at_equal_error": best_eq.get("ratio", nan),
         "efg_to_fem_equal_error": best_eq.get("error", nan),

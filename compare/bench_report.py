@@ -141,7 +141,8 @@ def write_markdown(res: dict, path: Path) -> Path:
               "replace (or add to) those of the first run.", ""]
     L += ["## Headline numbers", ""]
     keys = ["fem_speedup_vs_felupe", "fem_iteration_speedup_vs_felupe", "fem_overhead_to_solve",
-            "efg_to_fem_time", "efg_to_fem_time_best_lever", "efg_to_fem_time_at_equal_error",
+            "efg_to_fem_time", "efg_linear_to_fem_time", "efg_to_fem_time_best_lever",
+            "efg_to_fem_time_at_equal_error",
             "efg_to_fem_equal_error", "adaptive_steps", "adaptive_error_vs_fine",
             "material_points_per_s_elastic", "material_points_per_s_plastic",
             "efg_shape_points_per_s"]

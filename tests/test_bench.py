@@ -49,7 +49,8 @@ def test_bench_smoke(tmp_path):
     assert main(out=tmp_path, mode="smoke") == 0
     res = json.loads((tmp_path / "bench.json").read_text())
     for key in ("fem_speedup_vs_felupe", "fem_iteration_speedup_vs_felupe",
-                "fem_overhead_to_solve", "efg_to_fem_time", "efg_to_fem_time_best_lever",
+                "fem_overhead_to_solve", "efg_to_fem_time", "efg_linear_to_fem_time",
+                "efg_to_fem_time_best_lever",
                 "adaptive_steps",
                 "adaptive_error_vs_fine", "material_points_per_s_elastic",
                 "material_points_per_s_plastic", "efg_shape_points_per_s"):
@@ -125,3 +126,16 @@ def test_fem_time_at_equal_error_interpolates_within_the_fem_runs():
            {"variant": "EFG", "mesh": ["n"], "error": None, "wall": 7.0}]
     (only,) = equal_error_ratios({"rows": rows + efg})
     assert only["ratio"] == pytest.approx(0.5)
+
+
+def test_the_linear_floor_is_efg_linear_time_over_fem_wall():
+    """efg_linear_to_fem_time: EFG/FEM were all but EFG's linear solves free (the
+    indentation of the cases part); NaN for a bench.json from before the time split."""
+    from compare.bench import headline
+
+    ind = {"fem": {"wall": 2.0}, "efg": {"wall": 30.0, "time_split": {"linear": 17.0}},
+           "efg_to_fem_time": 15.0}
+    h = headline({"cases": {"indentation": ind}})
+    assert h["efg_linear_to_fem_time"] == pytest.approx(8.5)
+    del ind["efg"]["time_split"]
+    assert np.isnan(headline({"cases": {"indentation": ind}})["efg_linear_to_fem_time"])
