@@ -53,6 +53,9 @@ def check_consistent(d: Path, status: str) -> tuple[dict, np.ndarray]:
 
     summary = strict_json(d / "run.json")
     assert summary["status"] == status, summary
+    split = summary["time_split"]  # restarted runs too: no part negative, none twice
+    assert min(split.values()) >= 0.0, split
+    assert sum(split.values()) == pytest.approx(summary["wall_time"], rel=1e-9)
     if (d / "curve.csv").exists():
         header, rows = read_curve(d / "curve.csv")
         assert header[:5] == ["t", "displacement", "force", "newton_iters", "wall_time"]
