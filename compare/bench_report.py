@@ -317,14 +317,17 @@ def write_markdown(res: dict, path: Path) -> Path:
         rows = []
         for label, v in lv["variants"].items():
             if v.get("status") == "rejected":
-                rows.append([label, "rejected"] + [""] * 9)
+                rows.append([label, "rejected"] + [""] * 11)
                 continue
+            sp = v.get("time_split", {})  # (not in a bench.json from before the split)
             rows.append([label, v["status"], v["mean_neighbours"], v["row_width"],
-                         v["nnz_per_dof"], v["steps"], v["iterations"], v["wall"],
+                         v["nnz_per_dof"], v["steps"], v["iterations"],
+                         v.get("factorizations", "–"), v["wall"], sp.get("linear", "–"),
                          v["efg_to_fem_time"], _f(v["final_force"], ".5g"),
                          _f(v["force_difference"], "+.2%")])
         L += _table(["EFG variant", "status", "neighbours", "row", "nnz/DOF", "steps",
-                     "iterations", "wall s", "EFG/FEM", "final force N", "vs FEM"], rows)
+                     "iterations", "factorizations", "wall s", "linear s", "EFG/FEM",
+                     "final force N", "vs FEM"], rows)
         for label, v in lv["variants"].items():
             same = v.get("fem_same_loading")
             if same:
