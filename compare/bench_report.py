@@ -14,7 +14,6 @@ log = logging.getLogger(__name__)
 PIECES = ("kinematics", "material", "contact", "constraints", "assembly", "gather", "linear")
 
 
-
 def _f(x, fmt=".3g") -> str:
     if x is None or (isinstance(x, float) and not np.isfinite(x)):
         return "—"
@@ -126,6 +125,7 @@ def _case_time_split(cases: dict) -> list[str]:
             "commits):", ""] + _table(
         ["case", "method", "wall", "set-up", "material", "assembly", "contact and EBC",
          "linear", "rest", "factorizations", "(mat+asm)/lin"], rows)
+
 
 def write_markdown(res: dict, path: Path) -> Path:
     """The benchmark report as Markdown tables (numbers as measured in this run)."""

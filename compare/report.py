@@ -52,6 +52,7 @@ def _time_rows(runs: list[dict]) -> list[list[str]]:
         rows.append([label] + cells)
     return rows
 
+
 def software_versions() -> dict[str, str]:
     """Versions of python, numpy, scipy, scikit-fem, meshio, matplotlib and foamfe."""
     import importlib
