@@ -12,6 +12,7 @@ import time
 import numpy as np
 
 from .bench_common import load
+from .run import time_split
 from .bench_timing import build_solver
 
 log = logging.getLogger(__name__)
@@ -24,8 +25,7 @@ def run_solver(case, method: str) -> dict:
     -------
     dict: method, status, reason, dofs, setup, solve, wall (= setup + solve), steps,
     iterations, t, displacement, force (per converged step), final_force,
-    factorizations, time_split (s: set-up, the solver's timed parts, the rest of the
-    solve), solver.
+    factorizations, time_split (run.json's, with no output written), solver.
     """
     solver, setup = build_solver(case, method)
     t0 = time.perf_counter()
@@ -38,8 +38,7 @@ def run_solver(case, method: str) -> dict:
            "displacement": [r.displacement for r in h], "force": [r.force for r in h],
            "final_force": h[-1].force if h and status == "finished" else float("nan"),
            "factorizations": solver.linear.stats["factorizations"],
-           "time_split": {"setup": setup, **solver.timings,
-                          "other": solve - sum(solver.timings.values())},
+           "time_split": time_split(solver, setup, 0.0, setup + solve),  # no output
            "solver": solver}
     log.info("  %s %-22s %6d DOFs: %s, %d steps, %d iterations, %.2f s (set-up %.2f s), "
              "final force %.5g N", method.upper(), case.case.name, out["dofs"], status,
