@@ -17,7 +17,8 @@ case it would run now (resume).
 
 ``sweep.csv`` columns: the varied keys (values as given), then :data:`COLUMNS`;
 ``final_force`` is the force of the last converged step, ``peak_force`` the force of
-largest magnitude over the run (signed, N, total over 2π).
+largest magnitude over the run (signed, N, total over 2π), ``linear_time`` the seconds
+of the linear solves (run.json's ``time_split``: what the support costs EFG).
 """
 
 from __future__ import annotations
@@ -41,7 +42,7 @@ log = logging.getLogger(__name__)
 
 #: columns of sweep.csv after the varied keys
 COLUMNS = ("method", "status", "reason", "dofs", "steps", "newton_iterations", "wall_time",
-           "final_force", "peak_force", "run")
+           "factorizations", "linear_time", "final_force", "peak_force", "run")
 #: the one status that counts as done. A row's status is a run.json one (finished,
 #: stopped, interrupted), "failed" (an exception) or "rejected" (an invalid case).
 FINISHED = "finished"
@@ -193,6 +194,7 @@ def read_run(run_dir: str | Path, method: str) -> dict | None:
         return None
     final, peak = _read_curve_forces(d / "curve.csv")
     row = {k: summary.get(k) for k in COLUMNS if k in summary}
+    row["linear_time"] = summary.get("time_split", {}).get("linear")
     row.update(method=method, final_force=final, peak_force=peak, run=Path(run_dir).name)
     return row
 

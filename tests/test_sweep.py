@@ -24,9 +24,10 @@ from foamfe.case import CaseError, load_case
 ROOT = Path(__file__).resolve().parents[1]
 HOMOGENEOUS = ROOT / "cases" / "verify" / "homogeneous_compression.toml"
 VARY = {"mesh.size": ["5", "10"], "efg.support_factor": ["1.5", "2.0"]}
-#: the columns a run must reproduce exactly (wall_time is a measurement)
-COMPARED = ("status", "reason", "dofs", "steps", "newton_iterations", "final_force",
-            "peak_force", "run")
+#: the columns a run must reproduce exactly (wall_time and linear_time are measurements)
+COMPARED = ("status", "reason", "dofs", "steps", "newton_iterations", "factorizations",
+            "final_force", "peak_force", "run")
+MEASURED = ("wall_time", "linear_time")
 
 
 def read_csv(path: Path) -> list[dict]:
@@ -34,8 +35,8 @@ def read_csv(path: Path) -> list[dict]:
         return list(csv.DictReader(f))
 
 
-def without_wall_time(rows: list[dict]) -> list[dict]:
-    return [{k: v for k, v in r.items() if k != "wall_time"} for r in rows]
+def without_timings(rows: list[dict]) -> list[dict]:
+    return [{k: v for k, v in r.items() if k not in MEASURED} for r in rows]
 
 
 # ---------------------------------------------------------------- combinations
@@ -134,7 +135,7 @@ def test_local_sweep_equals_single_runs(local_sweep, tmp_path):
         for k in COMPARED:
             assert r[k] == ("" if alone[k] is None else
                             repr(alone[k]) if isinstance(alone[k], float) else str(alone[k])), k
-        assert float(r["wall_time"]) > 0
+        assert float(r["wall_time"]) > float(r["linear_time"]) > 0
         run_dir = out / r["run"]
         assert (run_dir / "case.toml").is_file() and (run_dir / "efg" / "curve.csv").is_file()
     # the row dicts returned are those of the file
@@ -163,8 +164,8 @@ def test_resume_runs_only_the_missing_combinations(local_sweep, tmp_path, caplog
     for p in runs:
         changed = (p / "efg" / "run.json").stat().st_mtime_ns != stamps[p.name]
         assert changed == (p.name in done), p.name
-    after = {r["run"]: r for r in without_wall_time(read_csv(out / "sweep.csv"))}
-    assert after == {r["run"]: r for r in without_wall_time(before)}
+    after = {r["run"]: r for r in without_timings(read_csv(out / "sweep.csv"))}
+    assert after == {r["run"]: r for r in without_timings(before)}
 
     # nothing left to do: no executor, same table
     caplog.clear()
@@ -222,8 +223,8 @@ def test_dask_local_cluster_gives_the_same_table(local_sweep, tmp_path):
         rows = run_sweep(HOMOGENEOUS, VARY, methods=["efg"], out=tmp_path / "dask",
                          scheduler=cluster.scheduler_address, quiet=True)
     assert all(r["status"] == "finished" for r in rows)
-    assert without_wall_time(read_csv(tmp_path / "dask" / "sweep.csv")) == \
-        without_wall_time(read_csv(src / "sweep.csv"))
+    assert without_timings(read_csv(tmp_path / "dask" / "sweep.csv")) == \
+        without_timings(read_csv(src / "sweep.csv"))
 
 
 # ---------------------------------------------------------------- command line
