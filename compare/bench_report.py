@@ -8,6 +8,7 @@ from pathlib import Path
 import numpy as np
 
 from .bench_precision import equal_error_ratios, plot_study
+from .report import ASSEMBLY_PARTS
 
 log = logging.getLogger(__name__)
 
@@ -114,7 +115,7 @@ def _case_time_split(cases: dict) -> list[str]:
             sp = c[m].get("time_split")
             if not sp:
                 continue
-            asm = sp["kinematics"] + sp["residual"] + sp["tangent"]
+            asm = sum(sp[p] for p in ASSEMBLY_PARTS)
             rows.append([name, m.upper(), c[m]["wall"], sp["setup"], sp["material"], asm,
                          sp["boundary"], sp["linear"], sp["other"], c[m]["factorizations"],
                          (sp["material"] + asm) / sp["linear"]])

@@ -28,9 +28,11 @@ FIGURES = [("curve.png", "Load–displacement curves (lower panel: difference)")
            ("contact_pressure.png", "Along the contact boundary at the final state")]
 
 
+#: the parts of run.json's time_split that assemble: F at the points, residual, tangent
+ASSEMBLY_PARTS = ("kinematics", "residual", "tangent")
 #: run.json's time_split, grouped for the report: (label, parts)
 TIME_GROUPS = [("set-up (s)", ("setup",)), ("material update (s)", ("material",)),
-               ("assembly: F, residual, tangent (s)", ("kinematics", "residual", "tangent")),
+               ("assembly: F, residual, tangent (s)", ASSEMBLY_PARTS),
                ("contact and boundary terms (s)", ("boundary",)),
                ("linear solves (s)", ("linear",)), ("writing results (s)", ("output",)),
                ("the rest (s)", ("other",))]

@@ -456,14 +456,11 @@ class Assembly:
                     keep = active[parts]
                     parts = parts[keep]
                     bounds = np.r_[0, np.cumsum(keep)][bounds]
-                if op.rows is not None:
-                    op._compiled.long_rows_f(*op.rows, op.points.weight,
-                                             np.ascontiguousarray(C), op.group, length,
-                                             *where, parts, bounds, data)
-                else:
-                    op._compiled.long_rows(op.D, op.D_test, op.points.weight,
-                                           np.ascontiguousarray(C), op.group, length,
-                                           *where, parts, bounds, data)
+                # F's operator from its distinct rows, any other from D and D_test
+                kernel, rows = ((op._compiled.long_rows_f, op.rows) if op.rows is not None
+                                else (op._compiled.long_rows, (op.D, op.D_test)))
+                kernel(*rows, op.points.weight, np.ascontiguousarray(C), op.group, length,
+                       *where, parts, bounds, data)
                 continue
             pairs = np.zeros((4, self.nnz // 4)) if pairs is None else pairs
             if groups is not None:
