@@ -400,10 +400,11 @@ class Solver:
                 alpha, trial = self._line_search(u, du, t, rn)
             else:
                 alpha, trial = 1.0, self._evaluate(u + du, t)
+            # the iterate's residual (with its own reference) and the step taken from it
+            log.debug("    it %2d  |R|/ref %.3e  alpha %.3f", it + 1, rn / ref, alpha)
             u = u + alpha * du
             R, K, upd, ref, f_int = trial
             refresh = reuse and np.linalg.norm(R[free]) > 0.5 * rn
-            log.debug("    it %2d  |R|/ref %.3e  alpha %.3f", it + 1, rn / ref, alpha)
         text, where = self._largest_residual(R)
         raise StepFailed(f"Newton did not converge in {s.max_iter} iterations "
                          f"(|R|/ref = {residuals[-1]:.3g}, tol {s.tol:g}; {text})", where)
