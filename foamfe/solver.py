@@ -415,7 +415,7 @@ class Solver:
         u = self.u.copy()
         if self.dt_last > 0:
             u += self.du_last * (dt / self.dt_last)  # linear predictor
-        elif np.any(p.fixed_values):
+        else:
             u = self._tangent_predictor(t_new)
         u[p.fixed_dofs] = t_new * p.fixed_values
         self._guess = self.multiplier
@@ -435,22 +435,56 @@ class Solver:
         raise StepFailed(f"augmented Lagrangian not satisfied after "
                          f"{self.settings.max_augmentations} augmentations")
 
+    #: forward-difference step of the boundary terms' rate in the tangent predictor,
+    #: relative to the increment (their forces are piecewise linear in t: any small
+    #: step gives the rate; forward, so that points just touching an obstacle count)
+    PREDICTOR_DIFFERENCE = 1e-6
+
     def _tangent_predictor(self, t_new: float) -> np.ndarray:
-        r"""First-step start value: the prescribed increment pushed through the tangent
-        of the converged state, :math:`\Delta u_f = -K_{ff}^{-1} K_{fc}\, \Delta u_c`
-        (moving only the prescribed DOFs would crush the cells along that boundary)."""
+        r"""First-step start value: the load increment pushed through the tangent of the
+        converged state,
+
+        .. math:: \Delta u_f = -K_{ff}^{-1} \left(K_{fc}\, \Delta u_c
+                  + \frac{\partial R_f}{\partial t}\, \Delta t\right),
+
+        with the prescribed DOFs' increment :math:`\Delta u_c` and the rate of the
+        boundary terms' forces at fixed u (an obstacle's motion, a displacement imposed
+        by a constraint term, a pressure). Moving only the prescribed DOFs would crush
+        the cells along that boundary; starting from u_n would make an obstacle's whole
+        increment a penetration, also of the points of a neighbouring edge at a corner
+        (the outer wall under the uniaxial case's plate: with 20 fixed steps its first
+        Newton iterate pulled the corner 0.39 mm inwards and the step failed; from this
+        start it converges).
+        """
         p = self.problem
-        du_c = (t_new - self.t) * p.fixed_values
+        dt = t_new - self.t
         u = self.u.copy()
         try:
-            K = self._evaluate(self.u, self.t)[1]()
-            rhs = K[self.free][:, p.fixed_dofs] @ du_c
+            delta = self.PREDICTOR_DIFFERENCE * dt
+            # the tangent at t + delta: points that only touch an obstacle at t are in
+            # contact there, so their penalty stiffness carries the obstacle's motion
+            K = self._evaluate(self.u, self.t + delta)[1]()
+            rate = (self._boundary_forces(self.u, self.t + delta)
+                    - self._boundary_forces(self.u, self.t)) / delta
+            rhs = rate[self.free] * dt
+            if len(p.fixed_dofs):
+                rhs += K[self.free][:, p.fixed_dofs] @ (dt * p.fixed_values)
+            if not np.any(rhs):
+                return u
             Kf = self._free_part(K)
             with self._timed("linear"):
                 u[self.free] -= self.linear.solve(Kf, rhs)
         except (StepFailed, np.linalg.LinAlgError):
             return self.u.copy()  # fall back to the plain start value
         return u
+
+    def _boundary_forces(self, u: np.ndarray, t: float) -> np.ndarray:
+        """The boundary terms' part of the residual at (u, t) (minus their forces)."""
+        with self._timed("boundary"):
+            vectors = {term.name: term.evaluate(term.operator.apply(u), t)[0]
+                       for term in self.problem.terms}
+        with self._timed("residual"):
+            return self.assembly.vector(vectors)
 
     def _commit(self, u, upd, f_int, dt):
         self.viscous = 0.0

@@ -290,8 +290,10 @@ def test_stability_smoke(tmp_path):
         assert (tmp_path / f"{fig}.png").stat().st_size > 1000
     res = json.loads((tmp_path / "stability.json").read_text(),
                      parse_constant=lambda c: pytest.fail(f"{c} in stability.json"))
-    # one step of 4 mm on a 20 mm foam cylinder does not converge (past the yield limit)
-    assert [r["status"] for r in res["steps"]] == ["stopped", "stopped"]
+    # one step of 4 mm on a 20 mm foam cylinder, far past the yield limit, converges from
+    # the tangent predictor (from u = 0 the plate's whole increment penetrated the outer
+    # wall's top as well, and the step stopped)
+    assert [r["status"] for r in res["steps"]] == ["finished", "finished"]
     # s = 1 leaves corner points with 3 < 6 neighbours: refused with a message naming them
     s1, s2 = res["support"]
     assert not s1["accepted"] and "needs at least 6" in s1["message"]

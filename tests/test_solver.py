@@ -1,4 +1,5 @@
-"""Newton variants of the shared solver: modified Newton (``solver.tangent_every``)."""
+"""The shared solver: Newton variants (modified Newton, Krylov reuse), its timings and
+its first-step predictor."""
 
 from __future__ import annotations
 
@@ -161,3 +162,28 @@ def test_the_free_block_is_gathered_with_a_truthful_sorted_flag():
     assert Kf.has_sorted_indices == fresh.has_sorted_indices
     solver.free = np.arange(solver.ndofs)
     assert solver._free_part(K) is K
+
+
+@pytest.mark.parametrize("method", ["fem", "efg"])
+def test_first_step_starts_from_the_tangent_predictor(method):
+    """From rest the first step starts at the elastic response to the load increment:
+    under a frictionless plate that is the homogeneous compression (u_z / Z and u_r / R
+    the same at every node: the patch test), where starting from u = 0 made the plate's
+    whole increment a penetration, also of the outer wall's top, and the first Newton
+    iterate pulled that corner inwards. Then one fixed step of 10 % nominal strain, far
+    past the yield strain of 0.9 %, converges."""
+    from compare.run import build_discretization
+
+    case = load_case(CASE, overrides=["loading.adaptive=false", "loading.steps=10",
+                                      "loading.outputs=1"])
+    disc = build_discretization(case, build_mesh(case), method)
+    solver = Solver(build_problem(case, disc, build_material(case)), solver_settings(case))
+    u = disc.displacement_at_nodes(solver._tangent_predictor(0.1))
+    X = disc.mesh.nodes
+    ez = u[X[:, 1] > 0, 1] / X[X[:, 1] > 0, 1]
+    er = u[X[:, 0] > 0, 0] / X[X[:, 0] > 0, 0]
+    assert ez.mean() < -0.04 and er.mean() > 0
+    # measured 3e-14 (FEM) and 2.6e-4 (EFG: the level of its VCI patch test, 1.1e-5 in u)
+    spread = 1e-12 if method == "fem" else 1e-3
+    assert np.ptp(ez) <= spread * abs(ez.mean()) and np.ptp(er) <= spread * er.mean()
+    assert solver.run()[0] == "finished"

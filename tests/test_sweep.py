@@ -293,7 +293,9 @@ def test_ctrl_c_stops_the_sweep_and_a_rerun_resumes_it(tmp_path, caplog):
     import time
 
     out = tmp_path / "ctrl_c"
-    vary = ["--vary", "mesh.size=2.5,10", "--vary", "efg.support_factor=2.0"]
+    # the slow run: 4.6 s of solve here (2.5 mm took 1.1 s since the tangent predictor,
+    # too close to the fast one's 0.9 s for the interrupt to find it running)
+    vary = ["--vary", "mesh.size=0.625,10", "--vary", "efg.support_factor=2.0"]
     proc = subprocess.Popen([sys.executable, "-m", "compare", "sweep", str(HOMOGENEOUS), *vary,
                              "--method", "efg", "--out", str(out), "--workers", "2"],
                             cwd=ROOT, start_new_session=True, stderr=subprocess.PIPE, text=True)
@@ -308,7 +310,7 @@ def test_ctrl_c_stops_the_sweep_and_a_rerun_resumes_it(tmp_path, caplog):
     assert proc.returncode == 130, err
     table = {r["mesh.size"]: r for r in read_csv(out / "sweep.csv")}
     assert table["10"]["status"] == "finished"
-    assert table["2.5"]["status"] == "interrupted" and "SIGINT" in table["2.5"]["reason"], err
+    assert table["0.625"]["status"] == "interrupted" and "SIGINT" in table["0.625"]["reason"], err
     assert "Traceback" not in err
     stamp = fast.stat().st_mtime_ns
 

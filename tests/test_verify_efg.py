@@ -174,8 +174,10 @@ def test_divergence_identity_defect_of_the_background_rule():
 
 @pytest.fixture(scope="module")
 def compression():
-    """EFG run of verify_homogeneous_compression and the semi-analytic forces."""
-    case = load_case(VERIFY / "homogeneous_compression.toml")
+    """EFG run of verify_homogeneous_compression and the semi-analytic forces, at
+    increments of at most 5 % of the stroke (2.5 % strain), so that the plateau is
+    sampled at 19 steps whatever the step control does."""
+    case = load_case(VERIFY / "homogeneous_compression.toml", ["loading.max_increment=0.05"])
     _, solver = _solve(case)
     params = foam_parameters(case)
     d = np.array([r.displacement for r in solver.history])
