@@ -193,8 +193,8 @@ def test_default_mesh_runs_to_the_end(name, method, tmp_path):
 def test_default_mesh_agreement_with_the_stronger_tension_tip(name, tmp_path):
     """Issue #5's goal on the default meshes: FEM and EFG final (= peak) forces within
     3 %, with k_t = 0.5, where FEM runs to the end (with the default k_t = 0.10 it stops
-    by localization, README). Measured: cone slice 2131.2 / 2150.4 N (+0.90 %; FEM 12 s,
-    EFG 87 s), indentation 147.00 / 148.07 N (+0.73 %; 8 s, 100 s)."""
+    by localization, README). Measured (69705fc): cone slice 2134.3 / 2176.5 N (+1.98 %),
+    indentation 147.17 / 149.65 N (+1.68 %); the test took 54 s for both."""
     forces = {}
     for method in ("fem", "efg"):
         summary, curve = run(name, method, tmp_path / method, ["material.k_t=0.5"])
