@@ -213,8 +213,11 @@ class Solver:
         Kf.has_sorted_indices = is_sorted
         return Kf
 
-    def _evaluate(self, u: np.ndarray, t: float):
+    def _evaluate(self, u: np.ndarray, t: float, dt: float | None = None):
         """Residual, tangent and the reaction norm at (u, t); raises StepFailed.
+
+        ``dt`` is the increment that the material's rate and the pseudo-viscous term
+        see, t minus the last converged time unless given.
 
         The tangent is returned as a function that assembles it on first call: most
         evaluations (converged iterates, rejected line-search trials) never need it,
@@ -228,8 +231,9 @@ class Solver:
             pts = self.problem.disc.volume
             raise StepFailed(f"inverted cell: J = {J[i]:.3g} <= 0 at point {i} "
                              f"(R = {pts.R[i]:.4g}, Z = {pts.Z[i]:.4g})", pts.X[i])
+        dt = t - self.t if dt is None else dt
         with self._timed("material"):
-            upd = self.problem.material.update(F, self.state, tangent=True, dt=t - self.t,
+            upd = self.problem.material.update(F, self.state, tangent=True, dt=dt,
                                                guess=self._guess)
         if np.any(upd.failed):
             i = int(np.flatnonzero(upd.failed)[0])
@@ -247,8 +251,8 @@ class Solver:
             f_int = self.assembly.vector({"volume": upd.P})
             f_ext = self.assembly.vector(vectors)  # what the boundary terms apply, as -forces
             R = f_int + f_ext
-        c, dt = self._damping, t - self.t
-        damped = c is not None and dt > 0  # pseudo-viscous stabilization (not in predictor)
+        c = self._damping
+        damped = c is not None and dt > 0  # pseudo-viscous stabilization (none at dt = 0)
         if damped:
             R += c * (u - self.u) / dt
 
@@ -462,8 +466,9 @@ class Solver:
         try:
             delta = self.PREDICTOR_DIFFERENCE * dt
             # the tangent at t + delta: points that only touch an obstacle at t are in
-            # contact there, so their penalty stiffness carries the obstacle's motion
-            K = self._evaluate(self.u, self.t + delta)[1]()
+            # contact there, so their penalty stiffness carries the obstacle's motion;
+            # the material's rate and the pseudo-viscous term see the step's dt
+            K = self._evaluate(self.u, self.t + delta, dt)[1]()
             rate = (self._boundary_forces(self.u, self.t + delta)
                     - self._boundary_forces(self.u, self.t)) / delta
             rhs = rate[self.free] * dt

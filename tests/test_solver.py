@@ -187,3 +187,21 @@ def test_first_step_starts_from_the_tangent_predictor(method):
     spread = 1e-12 if method == "fem" else 1e-3
     assert np.ptp(ez) <= spread * abs(ez.mean()) and np.ptp(er) <= spread * er.mean()
     assert solver.run()[0] == "finished"
+
+
+def test_tangent_predictor_sees_the_steps_viscous_term():
+    """With stabilization on from the start, the predictor solves the step's linearized
+    equations with the viscous term c / dt of the step itself. Here the plate's penalty
+    drives the top, so the damped start is within a few per cent of the undamped one
+    (measured: u_z at the top -0.9813 against -0.9836 mm); the term at the difference
+    step delta instead would have pinned it near rest (-0.0048 mm)."""
+    def predicted(*extra):
+        case = load_case(CASE, overrides=["loading.adaptive=false", "loading.steps=10",
+                                          "loading.outputs=1", *extra])
+        solver = Solver(build_problem(case, fem_discretization(build_mesh(case)),
+                                      build_material(case)), solver_settings(case))
+        return solver._tangent_predictor(0.1)[1::2].min()
+
+    free = predicted()
+    damped = predicted("solver.stabilization=0.05", "solver.stabilization_adaptive=false")
+    assert free < damped <= 0.95 * free   # u_z: negative, a little smaller with damping
