@@ -242,11 +242,8 @@ class Solver:
                              f"(first: point {i}, R = {pts.R[i]:.4g}, Z = {pts.Z[i]:.4g})",
                              pts.X[i])
         self._guess = upd.multiplier
-        vectors, matrices = {}, {"volume": upd.A}
-        with self._timed("boundary"):
-            for term in self.problem.terms:
-                vectors[term.name], matrices[term.name] = term.evaluate(
-                    term.operator.apply(u), t)
+        vectors, term_matrices = self._boundary_terms(u, t)
+        matrices = {"volume": upd.A, **term_matrices}
         with self._timed("residual"):
             f_int = self.assembly.vector({"volume": upd.P})
             f_ext = self.assembly.vector(vectors)  # what the boundary terms apply, as -forces
@@ -483,11 +480,18 @@ class Solver:
             return self.u.copy()  # fall back to the plain start value
         return u
 
+    def _boundary_terms(self, u: np.ndarray, t: float) -> tuple[dict, dict]:
+        """Each boundary term's point forces and their derivatives at (u, t), by name."""
+        vectors, matrices = {}, {}
+        with self._timed("boundary"):
+            for term in self.problem.terms:
+                vectors[term.name], matrices[term.name] = term.evaluate(
+                    term.operator.apply(u), t)
+        return vectors, matrices
+
     def _boundary_forces(self, u: np.ndarray, t: float) -> np.ndarray:
         """The boundary terms' part of the residual at (u, t) (minus their forces)."""
-        with self._timed("boundary"):
-            vectors = {term.name: term.evaluate(term.operator.apply(u), t)[0]
-                       for term in self.problem.terms}
+        vectors = self._boundary_terms(u, t)[0]
         with self._timed("residual"):
             return self.assembly.vector(vectors)
 
