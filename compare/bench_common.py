@@ -26,7 +26,7 @@ def load(name: str, overrides: list[str] | None = None):
     An override of ``mesh.size`` or ``mesh.divisions`` replaces the other one (a case
     file gives exactly one of them).
     """
-    import tomllib
+    from foamfe.compat import tomllib
 
     from foamfe.case import apply_override, parse_case
 

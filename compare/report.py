@@ -11,8 +11,9 @@ import html
 import json
 import logging
 import platform
-import tomllib
 from pathlib import Path
+
+from foamfe.compat import tomllib
 
 log = logging.getLogger(__name__)
 

@@ -18,10 +18,11 @@ import signal
 import sys
 import threading
 import time
-import tomllib
 from pathlib import Path
 
 import numpy as np
+
+from foamfe.compat import tomllib
 
 log = logging.getLogger(__name__)
 
@@ -148,7 +149,8 @@ def _frozen(data: dict) -> dict:
 
 def run_method(case, method: str, mesh, out: Path, quiet: bool = False,
                restart: Path | None = None) -> dict:
-    """Run one method; returns its run.json summary (status finished|stopped|interrupted).
+    """Run one method; returns its run.json summary (status finished|stopped|interrupted|
+    failed: an unexpected exception, logged with its traceback).
 
     With ``restart`` the solver resumes from ``DIR/<method>/checkpoint.npz`` (rows and
     snapshots after it are dropped); without a checkpoint the method starts afresh.
@@ -205,13 +207,13 @@ def run_method(case, method: str, mesh, out: Path, quiet: bool = False,
             with guard.deferred():
                 t_out = time.perf_counter()
                 wall = wall0 + t_out - t0
-                committed = _frozen(solver.checkpoint())
                 row = {"t": rec.t, "displacement": rec.displacement, "force": rec.force,
                        "newton_iters": rec.iterations, "wall_time": wall, "step": rec.step,
                        "dt": rec.dt}
                 if stabilized:
                     row.update(viscous=rec.viscous, viscous_work=rec.viscous_work)
                 writer.write_step(row)
+                committed = _frozen(solver.checkpoint())  # only once its row is written
                 if rec.output and case.output.fields:
                     writer.write_fields(rec.t, solver.u, point_fields(solver),
                                         node_fields(solver))
@@ -233,6 +235,12 @@ def run_method(case, method: str, mesh, out: Path, quiet: bool = False,
             status = "interrupted"
             reason = (f"{name} at t = {solver.t:.6g}; resume from the last converged step "
                       f"(step {summary['steps']}) with --restart")
+        except Exception as err:  # a defect: keep what was computed and say where it broke
+            log.exception("%s: internal error", method.upper())
+            status = "failed"
+            reason = (f"internal error after step {summary['steps']} (t = "
+                      f"{float(committed['t']):.6g}): {type(err).__name__}: {err}; the "
+                      "results up to that step are kept (please report this with the case)")
         finally:
             if bar is not None:
                 bar.close()
@@ -245,7 +253,9 @@ def run_method(case, method: str, mesh, out: Path, quiet: bool = False,
             if status != "finished":
                 writer.save_checkpoint({**committed, "wall_time": summary["wall_time"]})
                 snaps = writer.snapshots()
-                if case.output.fields and solver.step and (not snaps or snaps[-1][0] < solver.t):
+                at_last_row = float(committed["t"]) == solver.t  # not after a failed write
+                if case.output.fields and solver.step and at_last_row and (
+                        not snaps or snaps[-1][0] < solver.t):
                     # the last converged state, where the run stopped, as a snapshot too
                     writer.write_fields(solver.t, solver.u, point_fields(solver),
                                         node_fields(solver))

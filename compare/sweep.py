@@ -33,10 +33,11 @@ import re
 import signal
 import sys
 import time
-import tomllib
 import traceback
 from dataclasses import dataclass
 from pathlib import Path
+
+from foamfe.compat import tomllib
 
 log = logging.getLogger(__name__)
 

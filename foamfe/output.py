@@ -25,7 +25,6 @@ import logging
 import math
 import os
 import tempfile
-import tomllib
 import xml.etree.ElementTree as ET
 from numbers import Number
 from pathlib import Path
@@ -33,6 +32,7 @@ from typing import Callable
 
 import numpy as np
 
+from .compat import tomllib
 from .discretization import Discretization
 
 logger = logging.getLogger(__name__)
@@ -40,7 +40,7 @@ logger = logging.getLogger(__name__)
 CURVE_COLUMNS = ("t", "displacement", "force", "newton_iters", "wall_time")
 SUMMARY_KEYS = ("method", "status", "reason", "steps", "newton_iterations", "wall_time",
                 "dofs")
-STATUSES = ("finished", "stopped", "interrupted", "running")
+STATUSES = ("finished", "stopped", "interrupted", "failed", "running")
 _T_TOL = 1e-12  # snapshots/rows with t <= t_checkpoint + _T_TOL survive a restart
 
 

@@ -118,7 +118,7 @@ class StepRecord:
     force: float
     output: bool
     viscous: float = 0.0       # |viscous force| / |internal force| (stabilization only)
-    viscous_work: float = 0.0  # work of the viscous forces so far (N mm, over 2 pi)
+    viscous_work: float = 0.0  # work of the viscous forces on the free DOFs so far (N mm, over 2 pi)
 
 
 #: the parts of a solve that :attr:`Solver.timings` times
@@ -498,10 +498,11 @@ class Solver:
     def _commit(self, u, upd, f_int, dt):
         self.viscous = 0.0
         if self._damping is not None:
-            f_visc = self._damping * (u - self.u) / dt
-            self.viscous_work += float(f_visc @ (u - self.u))
-            self.viscous = np.linalg.norm(f_visc[self.free]) / max(np.linalg.norm(f_int),
-                                                                    self._force_floor)
+            # the free DOFs' share: at prescribed DOFs the support carries the viscous force
+            du = (u - self.u)[self.free]
+            f_visc = self._damping[self.free] * du / dt
+            self.viscous_work += float(f_visc @ du)
+            self.viscous = np.linalg.norm(f_visc) / max(np.linalg.norm(f_int), self._force_floor)
         self.du_last = u - self.u
         self.dt_last = dt
         self.u = u
@@ -559,7 +560,7 @@ class Solver:
             self.total_iterations += its
             disp, force = self.problem.monitor(self) if self.problem.monitor else (np.nan, np.nan)
             rec = StepRecord(self.step, t_new, dt, its, res, disp, force,
-                             output=bool(np.isclose(t_new, next_out)),
+                             output=t_new == next_out,
                              viscous=self.viscous,
                              viscous_work=self.viscous_work)
             self.history.append(rec)
@@ -622,6 +623,8 @@ class Solver:
         return out
 
     def restore(self, data: dict) -> None:
+        """Resume from :meth:`checkpoint` data: the converged state, the step control,
+        the counts so far and each term's history."""
         self.u = np.array(data["u"])
         self.du_last = np.array(data["du_last"])
         for k in ("dt_last", "t", "dt"):

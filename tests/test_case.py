@@ -25,6 +25,9 @@ size = 2.5
 [[boundary]]
 where = "bottom"
 uz = 0
+[[boundary]]
+where = "top"
+uz = -1
 """
 
 
@@ -117,6 +120,17 @@ def test_rejections_name_the_field(old, new, field):
     assert e.field == field, str(e)
 
 
+def test_a_case_without_a_load_is_rejected():
+    e = error_of(MINIMAL.replace("uz = -1", "uz = 0.0"))
+    assert e.field == "boundary" and "no load" in e.message
+    moving = '[[obstacle]]\nkind = "plate"\npoint = [0, 50]\nnormal = [0, -1]\n'
+    assert error_of(MINIMAL.replace("uz = -1", "uz = 0") + moving
+                    + "displacement = [0, 0]\n").field == "boundary"
+    assert parse_case(MINIMAL.replace("uz = -1", "uz = 0") + moving
+                      + "displacement = [0, -1]\n").obstacle[0].displacement == (0.0, -1.0)
+    assert parse_case(MINIMAL.replace("uz = -1", "pressure = 0.01")).boundary[1].pressure == 0.01
+
+
 def test_typo_gets_a_suggestion():
     e = error_of(MINIMAL.replace("size = 2.5", "sise = 2.5"))
     assert "did you mean 'size'" in str(e)
@@ -169,14 +183,14 @@ def test_geometry_kinds_and_edges():
 def test_boundary_rules():
     two = MINIMAL + '[[boundary]]\nwhere = "bottom"\nuz = 1\n'
     e = error_of(two)
-    assert e.field == "boundary.1.uz" and "boundary.0" in e.message
-    assert error_of(MINIMAL + '[[boundary]]\nwhere = "axis"\nur = 0.5\n').field == "boundary.1.ur"
-    ok = parse_case(MINIMAL + '[[boundary]]\nwhere = "top"\npressure = 0.01\nur = 0\n')
+    assert e.field == "boundary.2.uz" and "boundary.0" in e.message
+    assert error_of(MINIMAL + '[[boundary]]\nwhere = "axis"\nur = 0.5\n').field == "boundary.2.ur"
+    ok = parse_case(MINIMAL.replace("uz = -1", "pressure = 0.01\nur = 0"))
     assert ok.boundary[1].pressure == 0.01 and ok.boundary[1].uz is None
 
 
 def test_needs_a_boundary_or_obstacle():
-    text = MINIMAL.replace('[[boundary]]\nwhere = "bottom"\nuz = 0\n', "")
+    text = MINIMAL.split("[[boundary]]")[0]
     assert error_of(text).field == "boundary"
 
 

@@ -16,12 +16,12 @@ import math
 import re
 import subprocess
 import sys
-import tomllib
 import types
 from pathlib import Path
 
 import pytest
 
+from foamfe.compat import tomllib
 from compare import cli
 from foamfe.case import case_to_toml, parse_case
 

@@ -147,6 +147,40 @@ def test_no_converged_step_exit_1_and_clean_files(tmp_path):
     assert re.search(r"largest residual \S+ N in u_[rz] of node \d+ \(R = ", summary["reason"])
 
 
+@pytest.mark.parametrize("where", ["solver", "writer"])
+def test_an_internal_error_keeps_the_results_and_says_failed(tmp_path, monkeypatch, where):
+    """A defect that raises in the 4th step (in the solver's commit, or in writing its
+    curve row) ends the run as "failed" with the error named; the three converged steps
+    stay on disk, consistent, and the run resumes from them."""
+    from foamfe.output import RunWriter
+    from foamfe.solver import Solver
+
+    from compare.cli import main
+
+    target, name = (Solver, "_commit") if where == "solver" else (RunWriter, "write_step")
+    original = getattr(target, name)
+    calls = {"n": 0}
+
+    def broken(self, *args, **kw):
+        calls["n"] += 1
+        if calls["n"] == 4:
+            raise RuntimeError("a planted defect")
+        return original(self, *args, **kw)
+
+    monkeypatch.setattr(target, name, broken)
+    out = tmp_path / "failed"
+    sets = [a for s in RESTART_SET for a in ("--set", s)]
+    assert main(["run", str(CASE), "--out", str(out), "--method", "fem", "--quiet", *sets]) == 1
+    summary, rows = check_consistent(out / "fem", "failed")
+    assert len(rows) == 3 and summary["steps"] == 3
+    assert "RuntimeError: a planted defect" in summary["reason"]
+    assert "after step 3" in summary["reason"]
+    monkeypatch.setattr(target, name, original)
+    assert main(["run", str(CASE), "--restart", str(out), "--method", "fem", "--quiet",
+                 *sets]) == 0
+    check_consistent(out / "fem", "finished")
+
+
 # ----------------------------------------------------------------- interruption
 
 @pytest.fixture(scope="module")

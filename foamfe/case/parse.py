@@ -12,10 +12,10 @@ import difflib
 import logging
 import math
 import re
-import tomllib
 from pathlib import Path
 from typing import Any
 
+from ..compat import tomllib
 from . import model as m
 from .checks import Context, read_table, show
 from .errors import CaseError, Invalid
@@ -140,6 +140,12 @@ def parse_case(text_or_dict: str | dict, source: str = "<string>", *,
     if not boundary and not obstacle:
         raise ctx.fail("boundary", "the case has neither [[boundary]] nor [[obstacle]] "
                        "entries", "at least one boundary condition or obstacle")
+    if not any(any(o.displacement) for o in obstacle) and not any(
+            b.ur or b.uz or b.pressure for b in boundary):
+        raise ctx.fail("boundary", "the case applies no load (every prescribed "
+                       "displacement and pressure is zero, and no obstacle moves)",
+                       "a non-zero ur, uz or pressure, or an obstacle with a non-zero "
+                       "displacement")
     loading = m.Loading(**read_table(ctx, raw.get("loading", {}), "loading", m.LOADING_KEYS))
     if loading.max_steps < loading.steps:
         raise ctx.fail("loading.max_steps", f"{loading.max_steps} < steps = {loading.steps}",
