@@ -28,11 +28,10 @@ import time
 
 import numpy as np
 
-from foamfe.material.base import MaterialState, MaterialUpdate
+from foamfe.material.base import IDENTITY_F, MaterialState, MaterialUpdate
 
 log = logging.getLogger(__name__)
 
-_IDENTITY_F = np.array([1.0, 0.0, 0.0, 1.0, 1.0])
 _ROW = np.array([0, 0, 1, 1, 2])   # (RR, RZ, ZR, ZZ, TT) -> 3x3 row
 _COL = np.array([0, 1, 0, 1, 2])   # -> 3x3 column
 _DIAG = np.arange(5)
@@ -73,7 +72,7 @@ class NeoHooke:
         self.mu, self.bulk = float(mu), float(bulk)
 
     def initial_state(self, n: int) -> MaterialState:
-        return MaterialState(F=np.tile(_IDENTITY_F, (n, 1)),
+        return MaterialState(F=np.tile(IDENTITY_F, (n, 1)),
                              be=np.tile([1.0, 0.0, 1.0, 1.0], (n, 1)), eps_v_p=np.zeros(n),
                              tau=np.zeros((n, 4)), rho_rel=np.ones(n))
 
@@ -267,8 +266,8 @@ def compare_peer(dofs_list: list[int], tol: float = 1e-6,
         for run in (run_ours, run_felupe):
             try:
                 run(4, 8, tol, solver)
-            except Exception:  # noqa: BLE001 - a timed run below records any failure
-                pass
+            except Exception as err:  # noqa: BLE001 - a timed run below records any failure
+                log.debug("warm-up of %s with %s failed: %s", run.__name__, solver, err)
     rows, sizes, failures = [], [], []
     for dofs in dofs_list:
         nr, nz = cylinder_divisions(dofs)

@@ -69,6 +69,8 @@ def iteration_split(dofs: int, method: str, repeat: int = 3, t: float = 0.05,
     d = float(np.linalg.norm(case.obstacle[0].displacement)) * t
     u = _homogeneous_u(solver.problem.disc, H, 1.01 * d)   # slight penetration: contact on
     u[solver.problem.fixed_dofs] = t * solver.problem.fixed_values
+    from foamfe.contact.term import ContactTerm
+
     mat, state = solver.problem.material, solver.state
     out = {"method": method, "dofs": solver.ndofs, "points": solver.problem.disc.volume.size,
            "nnz": solver.assembly.nnz, "setup": setup, "linear_solver": solver.linear.kind,
@@ -83,7 +85,7 @@ def iteration_split(dofs: int, method: str, repeat: int = 3, t: float = 0.05,
         def ev(term=term):
             return term.evaluate(term.operator.apply(u), t)
         dt, (s, C) = best_time(ev, repeat)
-        times["contact" if type(term).__name__ == "ContactTerm" else "constraints"] += dt
+        times["contact" if isinstance(term, ContactTerm) else "constraints"] += dt
         vectors[term.name], matrices[term.name] = s, C
     out.update(times)
 

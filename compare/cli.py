@@ -55,6 +55,7 @@ def configure_logging(quiet: bool = False) -> None:
         handler.setFormatter(_Format("%(message)s"))
         root.addHandler(handler)
     root.setLevel(logging.WARNING if quiet else logging.INFO)
+    logging.getLogger("skfem").setLevel(logging.WARNING)  # its per-basis INFO lines
 
 
 def _input_error(field: str, message: str, allowed: str = ""):
@@ -75,9 +76,13 @@ def cmd_run(args) -> int:
     restart = None
     if args.restart is not None:
         restart = Path(args.restart)
-        if not restart.is_dir():
-            raise _input_error("--restart", f"{str(restart)!r} is not a directory",
+        if not (restart / "case.toml").is_file():
+            raise _input_error("--restart", f"{str(restart)!r} is not the results directory "
+                               "of a run (it has no case.toml)",
                                "the results directory of an earlier run")
+        if args.out is not None and Path(args.out).resolve() != restart.resolve():
+            raise _input_error("--out", f"{args.out!r} with --restart {str(restart)!r}",
+                               "no --out with --restart: a run resumes in its own directory")
     from compare.run import run_case
 
     methods = ["fem", "efg"] if args.method == "both" else [args.method]
@@ -110,6 +115,9 @@ def cmd_plot(args) -> int:
     out = Path(args.dir)
     if not out.is_dir():
         raise _input_error("DIR", f"{str(out)!r} is not a directory", "a results directory")
+    if not any((out / m / f).exists() for m in ("fem", "efg") for f in ("run.json", "curve.csv")):
+        raise _input_error("DIR", f"{str(out)!r} holds no results (no fem/ or efg/ with "
+                           "run.json or curve.csv)", "the results directory of a run")
     from compare.plots import plot_run
 
     result = plot_run(out)

@@ -26,6 +26,8 @@ METHODS = ("fem", "efg")
 FIELDS = ("q", "p", "eps_v_p", "rho_rel")
 #: two snapshot times closer than this are the same time
 T_TOL = 1e-9
+#: two runs whose final displacements differ by less than this (relative) end together
+SAME_END = 1e-9
 
 
 # ---------------------------------------------------------------- reading a run
@@ -33,14 +35,21 @@ T_TOL = 1e-9
 def read_curve(path: Path) -> dict[str, np.ndarray]:
     """Columns of a ``curve.csv`` as float arrays (``{}`` if the file has no header).
 
-    Rows of the wrong length (a torn last line of a killed run) are skipped.
+    Rows that do not parse as one number per column (a torn last line of a killed run)
+    are skipped.
     """
     with open(path, newline="") as f:
         rows = list(csv.reader(f))
     if not rows:
         return {}
     header = rows[0]
-    body = [r for r in rows[1:] if len(r) == len(header)]
+    body = []
+    for r in rows[1:]:
+        try:
+            if len(r) == len(header):
+                body.append([float(v) for v in r])
+        except ValueError:
+            continue
     data = np.array(body, dtype=float).reshape(len(body), len(header))
     return {name: data[:, j] for j, name in enumerate(header)}
 
@@ -113,18 +122,30 @@ class MethodRun:
 
 
 def load_runs(out: Path) -> dict[str, MethodRun]:
-    """The methods present in ``out`` (a subdirectory with curve.csv or run.json)."""
+    """The methods present in ``out`` (a subdirectory with curve.csv or run.json).
+
+    Raises :class:`foamfe.case.CaseError` (invalid input) naming a results file that
+    cannot be read.
+    """
+    from foamfe.case import CaseError
+
     runs = {}
     for m in METHODS:
         d = Path(out) / m
         if not ((d / "curve.csv").exists() or (d / "run.json").exists()):
             continue
         r = MethodRun(m, d)
-        if (d / "curve.csv").exists():
-            r.curve = read_curve(d / "curve.csv")
-        if (d / "run.json").exists():
-            r.summary = json.loads((d / "run.json").read_text())
-        r.snapshots = read_pvd(d / "fields.pvd")
+        path = d
+        try:
+            if (path := d / "curve.csv").exists():
+                r.curve = read_curve(path)
+            if (path := d / "run.json").exists():
+                r.summary = json.loads(path.read_text())
+            r.snapshots = read_pvd(path := d / "fields.pvd")
+        except (OSError, ValueError, ET.ParseError) as err:
+            raise CaseError(path, "DIR", f"unreadable results file ({type(err).__name__}: "
+                            f"{err})", f"the files a run writes: re-run {m.upper()} or "
+                            f"remove {d}") from None
         runs[m] = r
     return runs
 
@@ -429,7 +450,7 @@ def compute_metrics(out: Path, runs: dict[str, MethodRun] | None = None, case=No
         cmp["curve"] = _strip(curve_difference(cf["displacement"], cf["force"],
                                                ce["displacement"], ce["force"]))
         mf, me = res["methods"]["fem"], res["methods"]["efg"]
-        same_end = abs(mf["final_displacement"] - me["final_displacement"]) <= T_TOL * max(
+        same_end = abs(mf["final_displacement"] - me["final_displacement"]) <= SAME_END * max(
             1.0, abs(mf["final_displacement"]))
         if same_end:
             pf, pe = mf["peak_force"], me["peak_force"]

@@ -47,16 +47,31 @@ FIELD_COLORS = {"ellipticity": ("RdBu", (-1.0, 1.0))}
 OBSTACLE_STYLE = dict(facecolor="0.72", edgecolor="0.25", linewidth=1.0, zorder=5)
 
 
+#: relative spread below which a field is drawn as uniform (:func:`color_range`)
+UNIFORM = 1e-4
+
+
+def tick_format(lo: float, hi: float, nticks: int = 3) -> str:
+    """A printf format with the significant digits that tell ``nticks`` ticks over
+    [lo, hi] apart (at least 3, at most 8), so that close ticks never print alike."""
+    step = abs(hi - lo) / max(nticks - 1, 1)
+    big = max(abs(lo), abs(hi))
+    if step == 0.0 or big == 0.0:
+        return "%.3g"
+    return f"%.{int(np.clip(np.ceil(np.log10(big / step)) + 1, 3, 8))}g"
+
+
 def color_range(values) -> tuple[float, float]:
     """(lo, hi) of the values for a colour or axis scale.
 
-    A field that is constant up to round-off (spread <= 1e-6 of its magnitude) gets
-    c +- 5 % |c| (0..1 if it is zero), so round-off noise never shows as structure.
+    A field that is uniform up to the methods' own errors (spread <= 1e-4 of its
+    magnitude: EFG's integration error on a homogeneous state is ~1e-5) gets
+    c +- 5 % |c| (0..1 if it is zero), so that such noise never shows as structure.
     """
     lo = min(float(np.min(v)) for v in values)
     hi = max(float(np.max(v)) for v in values)
     scale = max(abs(lo), abs(hi))
-    if hi - lo <= 1e-6 * scale or scale == 0.0:
+    if hi - lo <= UNIFORM * scale or scale == 0.0:
         c = 0.5 * (lo + hi)
         return (c - 0.05 * abs(c), c + 0.05 * abs(c)) if c != 0.0 else (0.0, 1.0)
     return lo, hi
@@ -329,7 +344,7 @@ def plot_deformed(out: Path, runs: dict[str, MethodRun], case=None,
                               fraction=0.06, pad=0.02, aspect=25)
             cb.set_label(f"{name} ({unit})" if unit != "–" else f"{name} (–)", fontsize=8)
             cb.set_ticks(MaxNLocator(nbins=3).tick_values(lo, hi))
-            cb.ax.xaxis.set_major_formatter(FormatStrFormatter("%.4g"))  # no offset text
+            cb.ax.xaxis.set_major_formatter(FormatStrFormatter(tick_format(lo, hi)))
             cb.ax.set_xlim(lo, hi)
             cb.ax.tick_params(labelsize=7)
         scale = "fixed colour scale" if fixed else "one colour scale per column"
@@ -361,7 +376,7 @@ def _quiet_vtk():
     falls back to off-screen rendering) until the returned function is called."""
     try:
         from vtkmodules.vtkCommonCore import vtkLogger
-    except Exception:
+    except ImportError:
         return lambda: None
     before = vtkLogger.GetCurrentVerbosityCutoff()
     vtkLogger.SetStderrVerbosity(vtkLogger.VERBOSITY_ERROR)
@@ -395,12 +410,13 @@ def plot_revolved(out: Path, runs: dict[str, MethodRun], name: str = "q") -> Pat
             body = revolved_polydata(s, name)
             pl.add_mesh(body, scalars=name, clim=(lo, hi), cmap="viridis",
                         show_scalar_bar=(j == n - 1),
-                        scalar_bar_args=dict(title=f"{name} ({unit})", n_labels=4,
-                                             fmt="%.4g", vertical=True, position_x=0.88,
-                                             position_y=0.2, height=0.6, width=0.06,
-                                             title_font_size=14, label_font_size=12))
-            pl.add_text(f"{method_label(runs[m])}, t = {s.t:.3g}", font_size=10,
-                        color="black")
+                        scalar_bar_args=dict(title=f"{name} ({unit})", n_labels=2,
+                                             fmt=tick_format(lo, hi, 2), vertical=False,
+                                             position_x=0.2, position_y=0.03, width=0.6,
+                                             height=0.07, title_font_size=14,
+                                             label_font_size=12, color="black"))
+            pl.add_text(f"{method_label(runs[m])}, t = {s.t:.3g}", position="upper_edge",
+                        font_size=10, color="black")
             b = body.bounds
             size = max(b[1] - b[0], b[5] - b[4])
             zc = 0.5 * (b[4] + b[5])
@@ -518,7 +534,7 @@ def plot_contact_pressure(out: Path, runs: dict[str, MethodRun], case) -> Path |
                   + f" of the contact nodes (mm); edges: {where}")
     name = case.obstacle[0].name
     if first["key"] == "t_N":
-        ax.set_ylabel("normal contact traction $t_N$ (MPa)")
+        ax.set_ylabel("nominal contact traction $t_N$ (MPa)")
         ax.set_title(f"contact traction against '{name}' (final state)")
     else:
         ax.set_ylabel("pressure p at the contact nodes (MPa)")

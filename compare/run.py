@@ -22,11 +22,11 @@ from pathlib import Path
 
 import numpy as np
 
+from compare.metrics import METHODS
 from foamfe.compat import tomllib
 
 log = logging.getLogger(__name__)
 
-METHODS = ("fem", "efg")
 
 #: Case sections that may change between a run and its restart (numerical controls
 #: only); anything else would make the checkpoint belong to another problem.
@@ -294,8 +294,6 @@ def check_restart_case(out: Path, text: str) -> None:
     from foamfe.case import CaseError
 
     path = Path(out) / "case.toml"
-    if not path.exists():
-        return
     old, new = tomllib.loads(path.read_text()), tomllib.loads(text)
     changed = sorted(k for k in set(old) | set(new)
                      if k not in RESTART_MUTABLE and old.get(k) != new.get(k))
@@ -304,6 +302,33 @@ def check_restart_case(out: Path, text: str) -> None:
                         f"the case differs from {path} in [{'], ['.join(changed)}]",
                         "the same case and --set options as the run being resumed "
                         f"(only [{'], ['.join(RESTART_MUTABLE)}] may change)")
+
+
+def _drop_results_of_another_case(out: Path, text: str, methods) -> None:
+    """Before a fresh run into ``out``: remove the results of the methods not run now if
+    ``out/case.toml`` is another case for them (for FEM's, [efg] may differ), so that the
+    report never compares two cases. (The methods run now start afresh anyway.)"""
+    import shutil
+
+    path = Path(out) / "case.toml"
+    if not path.exists():
+        return
+    try:
+        old = tomllib.loads(path.read_text())
+    except (OSError, ValueError):   # not one of ours: nothing in it can be trusted
+        old = None
+    new = tomllib.loads(text)
+    for method in METHODS:
+        d = Path(out) / method
+        if method in methods or not (d / "run.json").exists():
+            continue
+        ignored = {"efg"} if method == "fem" else set()
+        if old is not None and all(old.get(k) == new.get(k)
+                                   for k in set(old) | set(new) if k not in ignored):
+            continue
+        log.warning("%s: removing %s, the results of another case (%s)", method.upper(), d,
+                    path)
+        shutil.rmtree(d)
 
 
 def _finished_summary(out: Path, method: str) -> dict | None:
@@ -328,6 +353,8 @@ def run_case(case, methods=METHODS, out: Path | None = None, quiet: bool = False
     text = case_to_toml(case)
     if restart is not None:
         check_restart_case(out, text)
+    else:
+        _drop_results_of_another_case(out, text, methods)
     out.mkdir(parents=True, exist_ok=True)
     write_case_toml(out, text)
     mesh = build_mesh(case)
@@ -346,5 +373,10 @@ def run_case(case, methods=METHODS, out: Path | None = None, quiet: bool = False
         if summaries[method]["status"] == "interrupted":
             return 1
     from compare.plots import plot_run
-    plot_run(out)
+    try:
+        plot_run(out)
+    except KeyboardInterrupt:
+        log.warning("interrupted while drawing the figures; the results are complete, and "
+                    "`python -m compare plot %s` draws them", out)
+        return 1
     return 0 if all(s["status"] == "finished" for s in summaries.values()) else 1

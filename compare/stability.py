@@ -30,11 +30,12 @@ from pathlib import Path
 
 import numpy as np
 
+from compare.metrics import METHODS
+
 log = logging.getLogger(__name__)
 
 ROOT = Path(__file__).resolve().parents[1]
 CASES = ROOT / "cases"
-METHODS = ("fem", "efg")
 
 
 # ----------------------------------------------------------------- configuration

@@ -475,16 +475,19 @@ def run_sweep(case_path: str | Path, vary: dict[str, list[str]],
         raise CaseError("<command line>", "--vary", str(e), "values with distinct names") \
             from None
     out = Path(out) if out else Path("results") / f"{base.case.name}-sweep"
-    out.mkdir(parents=True, exist_ok=True)
     keys = list(vary)
 
     rows: dict[tuple[str, str], dict] = {}
     pending: list[tuple[Combination, str]] = []
+    rejected: list[tuple[str, CaseError]] = []
     for combo in combos:
         run_dir = out / combo.name
         try:
             expected = case_to_toml(case_from_text(base_text, combo.overrides, source))
         except CaseError as e:
+            rejected.append((combo.name, e))
+            if len(rejected) == len(combos):  # no valid combination: the input is wrong
+                raise
             for method in methods:
                 rows[combo.name, method] = {"method": method, "status": "rejected",
                                             "reason": str(e), "run": combo.name}
@@ -499,6 +502,9 @@ def run_sweep(case_path: str | Path, vary: dict[str, list[str]],
                 rows[combo.name, method] = old
             else:
                 pending.append((combo, method))
+    for name, e in rejected:
+        log.warning("sweep: %s rejected: %s", name, e)
+    out.mkdir(parents=True, exist_ok=True)
     for (name, _), row in rows.items():
         row.update(dict(next(c for c in combos if c.name == name).values))
     skipped = sum(r.get("status") == FINISHED for r in rows.values())
@@ -510,10 +516,12 @@ def run_sweep(case_path: str | Path, vary: dict[str, list[str]],
         return [rows[c.name, m] for c in combos for m in methods if (c.name, m) in rows]
 
     csv_path = out / "sweep.csv"
-    write_sweep_csv(csv_path, ordered(), keys)
     t0 = time.perf_counter()
-    if pending:
+    if not pending:
+        write_sweep_csv(csv_path, ordered(), keys)
+    else:
         with open_executor(workers, scheduler, tasks=len(pending)) as ex:
+            write_sweep_csv(csv_path, ordered(), keys)  # once the runs can start
             log.info("sweep: %s executor, %d workers", ex.kind, ex.workers)
             progress = _Progress(len(pending))
 

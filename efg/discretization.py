@@ -184,26 +184,31 @@ def _required_factor(x: np.ndarray, nodes: np.ndarray, rho: np.ndarray, factor: 
     return float(grid[np.argmax(good)]) if good.any() else None
 
 
-def _check(label: str, points: np.ndarray, count: np.ndarray, cond: np.ndarray,
-           nodes: np.ndarray, radii: np.ndarray, factor: float, basis: str, weight,
-           max_condition: float) -> None:
-    """Raise EFGStabilityError naming the worst point of a set, and the fix.
+def _stability_error(failures: list[tuple[str, np.ndarray, np.ndarray, np.ndarray]],
+                     nodes: np.ndarray, radii: np.ndarray, factor: float, basis: str,
+                     weight, max_condition: float) -> EFGStabilityError:
+    """The EFGStabilityError of the failing point sets ``failures`` (label, points,
+    count, cond): it names the worst point of the first set, how many fail in each, and
+    the fix.
 
-    The suggested support factor is the largest of those that the worst points need
-    (the fewest neighbours, the worst conditioned, and up to 40 more failing points).
+    The suggested support factor is the largest of those that the worst points of every
+    failing set need (the fewest neighbours, the worst conditioned, and up to 40 more
+    failing points per set), so that it is enough for all of them.
     """
     degree = BASES[basis]
     m = len(exponents(degree))
-    bad = (count < m) | ~(cond <= max_condition)
-    if not bad.any():
-        return
-    idx = np.flatnonzero(bad)
-    p = int(idx[np.lexsort((-cond[idx], count[idx]))[0]])  # fewest neighbours first
-    sample = np.unique(np.concatenate([[p, idx[np.argmax(cond[idx])]],
-                                       idx[:: max(1, len(idx) // 40)]]))
     rho = radii / factor
-    needs = [_required_factor(points[i], nodes, rho, factor, degree, weight, max_condition)
-             for i in sample]
+    needs, counts, worst = [], [], []
+    for label, points, count, cond in failures:
+        idx = np.flatnonzero((count < m) | ~(cond <= max_condition))
+        worst.append(int(idx[np.lexsort((-cond[idx], count[idx]))[0]]))  # fewest first
+        counts.append(f"{len(idx)} of {len(count)} {label} points")
+        sample = np.unique(np.concatenate([[worst[-1], idx[np.argmax(cond[idx])]],
+                                           idx[:: max(1, len(idx) // 40)]]))
+        needs += [_required_factor(points[i], nodes, rho, factor, degree, weight,
+                                   max_condition) for i in sample]
+    label, points, count, cond = failures[0]   # the message names the first set's worst
+    p = worst[0]
     R, Z = points[p]
     if count[p] < m:
         why = f"it sees {count[p]} node(s), the {basis} basis needs at least {m}"
@@ -217,10 +222,10 @@ def _check(label: str, points: np.ndarray, count: np.ndarray, cond: np.ndarray,
         fix = f"raise support_factor to at least {max(needs):.2f}"
     if basis == "quadratic":
         fix += ", or use basis='linear' (needs only 3 neighbours)"
-    raise EFGStabilityError(
+    return EFGStabilityError(
         f"EFG unstable at {label} point {p} (R, Z) = ({R:.6g}, {Z:.6g}): {why}; "
-        f"cond(A) = {cond[p]:.3g} (max_condition {max_condition:.3g}). {len(idx)} of "
-        f"{len(count)} {label} points fail with support_factor {factor:g}. Fix: {fix}. "
+        f"cond(A) = {cond[p]:.3g} (max_condition {max_condition:.3g}). "
+        f"{', '.join(counts)} fail with support_factor {factor:g}. Fix: {fix}. "
         f"(Any support_factor > 1 puts every point inside the supports of all nodes of "
         f"its cell, so A is never singular.)")
 
@@ -272,10 +277,12 @@ def efg_discretization(mesh: Mesh6, basis: str = "quadratic", support_factor: fl
     radii = support_radii(nodes, mesh.cells, support_factor)
 
     search = NodeSearch(nodes, radii)
+    m = len(exponents(degree))
+    failures = []   # every point set is checked before the error names the fix for all
 
     def check(label, points, out):
-        _check(label, points, out["count"], out["cond"], nodes, radii, support_factor,
-               basis, wfun, max_condition)
+        if np.any((out["count"] < m) | ~(out["cond"] <= max_condition)):
+            failures.append((label, points, out["count"], out["cond"]))
 
     X, wq, cell, _ = volume_points(nodes, mesh.cells, cell_subdivisions(cell_points))
     out = _shape_rows(X, cell_points, nodes, radii, degree, wfun, search)
@@ -308,6 +315,9 @@ def efg_discretization(mesh: Mesh6, basis: str = "quadratic", support_factor: fl
 
     node_values, count, cond, width = _node_values(nodes, radii, degree, wfun, search)
     check("nodal", nodes, {"count": count, "cond": cond})
+    if failures:
+        raise _stability_error(failures, nodes, radii, support_factor, basis, wfun,
+                               max_condition)
     ninfo = PointInfo(count, cond, width)
 
     log.info("EFG %s basis, s = %g: %d volume points, %.1f neighbours per point "

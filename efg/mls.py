@@ -43,15 +43,6 @@ def exponents(degree: int) -> np.ndarray:
     return np.array([(d - j, j) for d in range(degree + 1) for j in range(d + 1)])
 
 
-def _powers(x: np.ndarray, degree: int) -> np.ndarray:
-    """x^0 .. x^degree on a new last axis, by repeated products (np.power is slow)."""
-    out = np.empty(x.shape + (degree + 1,))
-    out[..., 0] = 1.0
-    for i in range(1, degree + 1):
-        np.multiply(out[..., i - 1], x, out=out[..., i])
-    return out
-
-
 def monomials(xi: np.ndarray, eta: np.ndarray, degree: int) -> np.ndarray:
     """Monomials :math:`\\xi^a \\eta^b`, a + b ≤ degree, stacked on a new FIRST axis.
 

@@ -19,9 +19,9 @@ import numpy as np
 import scipy.sparse as sp
 
 from .kernels import compiled_module
+from .material.base import IDENTITY_F
 from .points import PointSet
 
-_IDENTITY_F = np.array([1.0, 0.0, 0.0, 1.0, 1.0])  # (RR, RZ, ZR, ZZ, TT)
 
 
 def _local_dofs(nodes: np.ndarray) -> np.ndarray:
@@ -90,7 +90,7 @@ class PointOperator:
         D_test = None if points.dN_dR_test is None else operator(*test)
         rows = tuple(np.ascontiguousarray(np.stack([dR, dZ, n_R], axis=1))
                      for dR, dZ in ((points.dN_dR, points.dN_dZ), test))
-        return cls(points, operator(points.dN_dR, points.dN_dZ), _IDENTITY_F, D_test, rows)
+        return cls(points, operator(points.dN_dR, points.dN_dZ), IDENTITY_F, D_test, rows)
 
     @classmethod
     def displacement(cls, points: PointSet) -> "PointOperator":

@@ -39,9 +39,11 @@ def single_thread_openblas() -> bool:
 
 
 def pardiso_available() -> bool:
+    """Whether pypardiso imports (not only installed: its MKL must load too)."""
     try:
         import pypardiso  # noqa: F401  (heavy: imported only when asked for)
-    except Exception:
+    except Exception as err:  # ImportError, or OSError from a broken MKL
+        log.debug("pypardiso unavailable: %s", err)
         return False
     return True
 

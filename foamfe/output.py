@@ -26,6 +26,7 @@ import math
 import os
 import tempfile
 import xml.etree.ElementTree as ET
+import zipfile
 from numbers import Number
 from pathlib import Path
 from typing import Callable
@@ -60,6 +61,16 @@ def _fsync_dir(path: Path) -> None:
         os.close(fd)
 
 
+def _umask() -> int:
+    mask = os.umask(0o022)
+    os.umask(mask)
+    return mask
+
+
+#: the process's umask (read once: reading it means setting it)
+_UMASK = _umask()
+
+
 def atomic_replace(path: Path, write_to: Callable[[Path], None]) -> None:
     """Create ``path`` all-or-nothing: ``write_to(tmp)`` writes a temporary file in
     the same directory, which is fsync'ed and moved onto ``path`` with ``os.replace``
@@ -70,6 +81,7 @@ def atomic_replace(path: Path, write_to: Callable[[Path], None]) -> None:
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
     os.close(fd)
     try:
+        os.chmod(tmp, 0o666 & ~_UMASK)  # mkstemp's 0600 would hide results from others
         write_to(Path(tmp))
         with open(tmp, "rb+") as f:
             os.fsync(f.fileno())
@@ -282,6 +294,7 @@ class RunWriter:
 
     def _resume(self, t0: float) -> None:
         header, rows = self._read_curve()
+        kept = []
         if header is not None:
             it = header.index("t")
             kept = [r for r in rows if float(r[it]) <= t0 + _T_TOL]
@@ -298,7 +311,7 @@ class RunWriter:
             (self.dir / f).unlink(missing_ok=True)
         self._write_pvd()
         logger.info("%s: resuming after t = %g (%d curve rows, %d snapshots kept)", self.dir,
-                    t0, len(rows) if header else 0, len(self._snapshots))
+                    t0, len(kept), len(self._snapshots))
 
     def _read_curve(self) -> tuple[list[str] | None, list[list[str]]]:
         if not self.curve_path.exists():
@@ -443,5 +456,12 @@ class RunWriter:
         """The last checkpoint (0-d arrays as Python scalars), or None if there is none."""
         if not self.checkpoint_path.exists():
             return None
-        with np.load(self.checkpoint_path, allow_pickle=False) as z:
-            return {k: (z[k].item() if z[k].ndim == 0 else z[k]) for k in z.files}
+        try:
+            with np.load(self.checkpoint_path, allow_pickle=False) as z:
+                return {k: (z[k].item() if z[k].ndim == 0 else z[k]) for k in z.files}
+        except (OSError, ValueError, zipfile.BadZipFile) as err:
+            from .case import CaseError
+
+            raise CaseError(self.checkpoint_path, "--restart", f"unreadable checkpoint "
+                            f"({type(err).__name__}: {err})", "a checkpoint written by a "
+                            "run; remove it to start this method afresh") from None

@@ -76,13 +76,6 @@ class PointSet:
         uu = u.reshape(-1, 2)[self.nodes]  # (n, k, 2)
         return np.einsum("pk,pkc->pc", self.N, uu)
 
-    def subset(self, mask: np.ndarray) -> "PointSet":
-        """The points where ``mask`` is true, with ``group`` reset to 1."""
-        pick = lambda a: None if a is None else a[mask]  # noqa: E731
-        return PointSet(self.R[mask], self.Z[mask], self.weight[mask], self.nodes[mask],
-                        self.N[mask], self.dN_dR[mask], self.dN_dZ[mask], self.cell[mask],
-                        1, pick(self.normal), pick(self.dN_dR_test), pick(self.dN_dZ_test))
-
 
 def concatenate(sets: list[PointSet]) -> PointSet:
     """One point set from several (rows padded to a common width with N = 0).

@@ -131,6 +131,31 @@ def test_a_case_without_a_load_is_rejected():
     assert parse_case(MINIMAL.replace("uz = -1", "pressure = 0.01")).boundary[1].pressure == 0.01
 
 
+def test_a_pressure_that_can_do_no_work_is_rejected():
+    both = MINIMAL.replace("uz = -1", "uz = -1\npressure = 0.01")   # top: uz and pressure
+    assert error_of(both).field == "boundary.1.pressure"
+    side = MINIMAL + '[[boundary]]\nwhere = "outer"\nur = 0\npressure = 0.01\n'
+    assert error_of(side).field == "boundary.2.pressure"
+    # on a cone's inclined wall ur alone leaves the pressure work to do
+    cone = MINIMAL.replace('kind = "cylinder"\nradius = 25', 'kind = "frustum"\n'
+                           'radius_bottom = 25\nradius_top = 15')
+    ok = parse_case(cone + '[[boundary]]\nwhere = "outer"\nur = 0\npressure = 0.01\n')
+    assert ok.boundary[2].pressure == 0.01
+
+
+def test_an_obstacle_travel_through_the_whole_body_is_rejected():
+    base = MINIMAL.replace("uz = -1", "ur = 0")
+    plate = '[[obstacle]]\nkind = "plate"\npoint = [0, 50]\nnormal = [0, -1]\n'
+    assert error_of(base + plate + "displacement = [0, -50]\n").field == \
+        "obstacle.0.displacement"
+    assert parse_case(base + plate + "displacement = [0, -49]\n").obstacle
+    # sliding along the plate is not travel into the body
+    assert parse_case(base + plate + "displacement = [-100, -1]\n").obstacle
+    sphere = '[[obstacle]]\nkind = "sphere"\ncenter = [0, 60]\nradius = 10\n'
+    assert error_of(base + sphere + "displacement = [0, -50]\n").field == \
+        "obstacle.0.displacement"
+
+
 def test_typo_gets_a_suggestion():
     e = error_of(MINIMAL.replace("size = 2.5", "sise = 2.5"))
     assert "did you mean 'size'" in str(e)

@@ -57,6 +57,7 @@ def test_run_passes_case_methods_out_quiet_restart(monkeypatch, tmp_path):
     assert kw == {"methods": ["fem"], "out": tmp_path / "o", "quiet": False, "restart": None}
     monkeypatch.chdir(tmp_path)
     (tmp_path / "prev").mkdir()
+    (tmp_path / "prev" / "case.toml").write_text("")   # what makes it a run's directory
     assert cli.main(["run", str(UNIAXIAL), "--quiet", "--restart", "prev"]) == 0
     (case,), kw = calls[-1]
     assert kw["methods"] == ["fem", "efg"] and kw["out"] == Path("results/uniaxial_compression")
@@ -102,6 +103,9 @@ def test_plot_bench_stability_dispatch(monkeypatch, tmp_path):
     plot = fake_module(monkeypatch, "compare.plots", "plot_run", result=None)
     bench = fake_module(monkeypatch, "compare.bench", "main", result=None)
     stab = fake_module(monkeypatch, "compare.stability", "main", result=1)
+    assert cli.main(["plot", str(tmp_path)]) == 2 and not plot   # not a run's directory
+    (tmp_path / "fem").mkdir()
+    (tmp_path / "fem" / "run.json").write_text("{}")
     assert cli.main(["plot", str(tmp_path)]) == 0 and plot[-1][0] == (tmp_path,)
     assert cli.main(["bench", "--quick", "--out", str(tmp_path)]) == 0
     assert bench[-1][0] == (True, tmp_path)

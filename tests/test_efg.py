@@ -309,6 +309,8 @@ def test_small_support_raises_a_helpful_error():
     assert "cond(A)" in msg and "basis='linear'" in msg, msg
     s_req = float(re.search(r"support_factor to at least ([\d.]+)", msg).group(1))
     assert 0.6 < s_req <= 1.05, msg
+    assert re.search(r"of \d+ nodal points", msg), msg   # every point set was checked
+    efg_discretization(mesh, basis="quadratic", support_factor=s_req)  # the fix is enough
 
 
 @pytest.mark.parametrize("name", list(MESHES))

@@ -232,6 +232,16 @@ def test_project_to_nodes_is_not_exact_for_quadratics(disc):
     assert np.abs(got - Xn[:, 0] ** 2).max() > 1e-6
 
 
+def test_results_files_are_readable_by_others(tmp_path):
+    """Atomic writes go through mkstemp (mode 0600); the file gets the mode that
+    open() would give it (0666 less the umask), like the files written directly."""
+    from foamfe.output import atomic_write
+
+    atomic_write(tmp_path / "a.txt", lambda f: f.write("x"))
+    (tmp_path / "b.txt").write_text("x")
+    assert (tmp_path / "a.txt").stat().st_mode & 0o777 == (tmp_path / "b.txt").stat().st_mode & 0o777
+
+
 def test_write_case_toml(tmp_path):
     text = '[case]\nname = "uniaxial"\n'
     p = write_case_toml(tmp_path, text)

@@ -89,11 +89,12 @@ def check_consistent(d: Path, status: str) -> tuple[dict, np.ndarray]:
 MIN_STEP = 2e-2  # few cutbacks: the test stays short
 
 def test_divergence_stops_after_cutback_with_partial_results(tmp_path):
-    """25 mm on a 20 mm cylinder: the densifying foam stiffens without bound, so the
+    """19.9 mm on a 20 mm cylinder (a case may not travel through the whole body): the
+    densifying foam stiffens without bound, so the
     increments are cut back to min_step and the run stops; exit 1, partial results."""
     out = tmp_path / "div"
     r = subprocess.run(compare_cmd("run", str(CASE), "--out", str(out),
-                                   sets=["obstacle.0.displacement=[0.0, -25.0]",
+                                   sets=["obstacle.0.displacement=[0.0, -19.9]",
                                          f"loading.min_step={MIN_STEP}"]),
                        cwd=ROOT, capture_output=True, text=True, timeout=600)
     assert r.returncode == 1, r.stderr
@@ -111,13 +112,13 @@ def test_divergence_stops_after_cutback_with_partial_results(tmp_path):
 
 
 def test_a_stopped_run_keeps_its_last_converged_state_as_a_snapshot(tmp_path):
-    """25 mm on a 20 mm cylinder in steps of 1/25 with one output (t = 1): FEM converges
+    """19.9 mm on a 20 mm cylinder in steps of 1/25 with one output (t = 1): FEM converges
     10 steps, then stops at the densification; that last state is in fields.pvd too."""
     import meshio
 
     out = tmp_path / "late_stop"
     r = subprocess.run(compare_cmd("run", str(CASE), "--out", str(out), "--method", "fem",
-                                   sets=["obstacle.0.displacement=[0.0, -25.0]",
+                                   sets=["obstacle.0.displacement=[0.0, -19.9]",
                                          "loading.min_step=1e-2", "loading.steps=25",
                                          "loading.outputs=1"]),
                        cwd=ROOT, capture_output=True, text=True, timeout=600)
@@ -285,6 +286,45 @@ def test_restart_with_another_case_is_invalid_input(tmp_path):
 
     check_restart_case(tmp_path, case_to_toml(load_case(CASE, ["mesh.divisions=[2, 4]",
                                                                "loading.min_step=1e-8"])))
+
+
+def test_results_directories_are_checked_before_use(tmp_path, capsys):
+    """What is not a run's directory, or is damaged, is invalid input (exit 2, one line
+    naming the file); a fresh run never leaves another case's results beside its own."""
+    from compare import cli
+
+    def run(*args):
+        code = cli.main(["run", str(CASE), "--quiet", "--set", "mesh.divisions=[2, 4]", *args])
+        return code, capsys.readouterr().err
+
+    foreign = tmp_path / "foreign"
+    foreign.mkdir()
+    code, err = run("--restart", str(foreign))
+    assert code == 2 and "no case.toml" in err and not (foreign / "fem").exists()
+    out = tmp_path / "r"
+    assert run("--out", str(out))[0] == 0
+    code, err = run("--restart", str(out), "--out", str(tmp_path / "elsewhere"))
+    assert code == 2 and "--out" in err and not (tmp_path / "elsewhere").exists()
+    assert cli.main(["plot", str(foreign)]) == 2
+    assert "holds no results" in capsys.readouterr().err
+
+    # FEM again with another material: EFG's results of the old case are removed
+    code, err = run("--out", str(out), "--method", "fem", "--set", "material.sigma_c0=0.06")
+    assert code == 0 and "removing" in err and not (out / "efg").exists()
+    # ...but not for a change of [efg] alone, which FEM's results do not depend on
+    assert run("--out", str(out), "--method", "efg", "--set", "material.sigma_c0=0.06",
+               "--set", "efg.support_factor=2.0")[0] == 0
+    assert (out / "fem" / "run.json").exists() and (out / "efg" / "run.json").exists()
+
+    summary = json.loads((out / "efg" / "run.json").read_text())
+    (out / "efg" / "run.json").write_text(json.dumps({**summary, "status": "interrupted"}))
+    (out / "efg" / "checkpoint.npz").write_bytes(b"not a zip file")
+    code, err = run("--restart", str(out), "--method", "efg", "--set", "material.sigma_c0=0.06",
+                    "--set", "efg.support_factor=2.0")
+    assert code == 2 and "checkpoint.npz" in err and "Traceback" not in err, err
+    (out / "fem" / "run.json").write_text('{"method": "fem", "sta')   # torn
+    code, err = cli.main(["plot", str(out)]), capsys.readouterr().err
+    assert code == 2 and err.count("\n") == 1 and "fem/run.json" in err, err
 
 
 def test_signal_guard_defers_inside_a_section():

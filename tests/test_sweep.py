@@ -276,6 +276,19 @@ def test_cli_sweep_invalid_base_case_exits_2(tmp_path, capsys):
     assert not (tmp_path / "o").exists()
 
 
+def test_cli_sweep_with_no_valid_combination_exits_2(tmp_path, capsys):
+    """A misspelt --vary key rejects every combination: invalid input, one line, and
+    nothing written (an earlier sweep.csv in the directory is kept)."""
+    out = tmp_path / "o"
+    out.mkdir()
+    (out / "sweep.csv").write_text("earlier\n")
+    assert cli.main(["sweep", str(HOMOGENEOUS), "--vary", "mesh.sise=5,10", "--out",
+                     str(out), "--quiet"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "mesh.sise" in err and "did you mean 'size'" in err
+    assert (out / "sweep.csv").read_text() == "earlier\n"
+
+
 def test_scheduler_without_dask_or_server_is_an_executor_error(monkeypatch):
     from compare.executor import ExecutorError
 

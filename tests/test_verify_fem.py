@@ -321,3 +321,22 @@ def test_global_tangent_matches_finite_differences(substeps):
     fd = (Rp - Rm)[free] / (2 * h)
     Kv = (K @ v)[free]
     assert np.linalg.norm(fd - Kv) <= 1e-6 * np.linalg.norm(Kv)
+
+
+def test_nodal_contact_traction_is_uniform_under_a_frictionless_plate():
+    """Homogeneous compression: t_N is the same at every top node, the corner too (which
+    the free outer wall shares: averaging it with that wall's t_N = 0 halved it), and
+    the tractions' resultant is the plate force: t_N is nominal, per reference area, as
+    the Total Lagrangian contact terms integrate it (2 pi R0 dS0)."""
+    from foamfe.contact.term import normal_traction_at_nodes
+
+    case = load_case(VERIFY / "homogeneous_compression.toml", overrides=["contact.tol_gap=1e-7"])
+    solver = solve(case)
+    t_N = normal_traction_at_nodes(solver.problem.terms, solver.problem.disc.nnodes)
+    top = np.unique(solver.problem.disc.mesh.edges["top"])
+    assert t_N[top].min() > 0
+    assert np.ptp(t_N[top]) <= 1e-6 * t_N[top].max()
+    outer = np.setdiff1d(np.unique(solver.problem.disc.mesh.edges["outer"]), top)
+    assert np.all(t_N[outer] == 0)
+    force = solver.history[-1].force
+    assert np.pi * case.geometry.radius ** 2 * t_N[top].mean() == pytest.approx(force, rel=1e-9)

@@ -211,7 +211,7 @@ class Context:
     def fail(self, field: str, message: str, allowed: str = "") -> CaseError:
         """The :class:`CaseError` for ``field`` (raise it at the call site)."""
         if field in self.overridden:
-            message += " (set by --set)"
+            message += " (set on the command line)"
         return CaseError(self.file, field, message, allowed)
 
 

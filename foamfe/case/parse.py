@@ -271,6 +271,15 @@ def _boundaries(ctx: Context, raw: Any, geometry: m.Geometry) -> tuple[m.Boundar
         if b.where == "axis" and b.pressure is not None:
             raise ctx.fail(f"{where}.pressure", "a pressure on the axis", "no pressure on "
                            "the axis (it has no area)")
+        vertical = b.where == "inner" or b.where == "outer" and (
+            geometry.kind != "frustum" or geometry.radius_bottom == geometry.radius_top)
+        if b.pressure is not None and (
+                b.ur is not None and b.uz is not None
+                or b.where in ("top", "bottom") and b.uz is not None
+                or vertical and b.ur is not None):
+            raise ctx.fail(f"{where}.pressure", f"a pressure on {b.where!r}, whose normal "
+                           "displacement is prescribed too (it would do no work)",
+                           "a pressure on an edge free to move along its normal")
         for comp in ("ur", "uz", "pressure"):
             if getattr(b, comp) is not None:
                 if (b.where, comp) in seen:
@@ -350,6 +359,17 @@ def _check_obstacle(ctx: Context, where: str, o: m.Obstacle, g: m.Geometry) -> N
         if any(a == b for a, b in zip(pts, pts[1:])):
             raise ctx.fail(f"{where}.points", "two consecutive points coincide",
                            "distinct consecutive points")
+    # travel towards the body (a plate along its normal, the others along the axis) that
+    # would pass through all of it: J -> 0 everywhere long before the end
+    if o.kind != "polyline":
+        toward = o.normal if o.kind == "plate" else (0.0, -1.0 if o.displacement[1] < 0 else 1.0)
+        travel = o.displacement[0] * toward[0] + o.displacement[1] * toward[1]
+        depth = [cr * toward[0] + cz * toward[1] for cr, cz in corners]
+        extent = max(depth) - min(depth)
+        if travel >= extent * (1.0 - _TOL):
+            raise ctx.fail(f"{where}.displacement", f"a travel of {travel:.4g} mm towards "
+                           f"the body, which is {extent:.4g} mm deep along it",
+                           "less travel than the body's depth along the motion")
 
 
 def _outside_distance(x: tuple[float, float], poly: tuple) -> float:

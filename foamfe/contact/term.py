@@ -117,10 +117,14 @@ def contact_terms(case, disc, material, E0: float) -> list[ContactTerm]:
 
 
 def normal_traction_at_nodes(terms: list, nnodes: int) -> np.ndarray | None:
-    """Nodal contact pressure t_N (MPa) of all contact terms, for the field snapshots.
+    """Nodal contact pressure t_N (MPa, nominal: per unit reference area, as the Total
+    Lagrangian contact terms integrate it) of all contact terms, for the field snapshots.
 
     Each boundary facet gets the mean t_N of its Gauss points; a node takes the mean over
-    the facets it belongs to (0 away from the contact boundary). None without contact.
+    those of its facets that are in contact (t_N > 0), so that a node at the rim of the
+    contact zone or at a corner (the top face's outer node, which the free outer wall
+    shares) carries the contact's pressure, not half of it; 0 away from contact. None
+    without contact terms.
     """
     contact = [t for t in terms if isinstance(t, ContactTerm) and t.facets is not None]
     if not contact:
@@ -130,8 +134,10 @@ def normal_traction_at_nodes(terms: list, nnodes: int) -> np.ndarray | None:
         if term.response is None:
             continue
         per_facet = term.response.t_N.reshape(len(term.facets), -1).mean(axis=1)
-        nodes = term.facets.ravel()
+        touching = per_facet > 0.0
+        nodes = term.facets[touching].ravel()
         count = np.bincount(nodes, minlength=nnodes)
-        total = np.bincount(nodes, np.repeat(per_facet, term.facets.shape[1]), nnodes)
+        total = np.bincount(nodes, np.repeat(per_facet[touching], term.facets.shape[1]),
+                            nnodes)
         out += np.divide(total, count, out=np.zeros(nnodes), where=count > 0)
     return out

@@ -18,6 +18,9 @@ from typing import Protocol
 import numpy as np
 
 F_COMPONENTS = ("RR", "RZ", "ZR", "ZZ", "TT")
+#: F = I in that order
+IDENTITY_F = np.array([1.0, 0.0, 0.0, 1.0, 1.0])
+IDENTITY_F.flags.writeable = False
 SYM_COMPONENTS = ("rr", "rz", "zz", "tt")
 
 

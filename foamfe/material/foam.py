@@ -29,7 +29,7 @@ import math
 import numpy as np
 
 from ..kernels import compiled_module
-from .base import MaterialState, MaterialUpdate
+from .base import IDENTITY_F, MaterialState, MaterialUpdate
 from .hardening import Hardening, analytic_hardening
 from .parameters import FoamParameters
 from .returnmap import solve_local
@@ -40,7 +40,6 @@ log = logging.getLogger(__name__)
 
 _SQRT6 = np.sqrt(6.0)
 _DELTA = np.array([1.0, 0.0, 1.0, 1.0])   # identity in (rr, rz, zz, tt)
-_IDENTITY_F = np.array([1.0, 0.0, 0.0, 1.0, 1.0])
 
 
 def _blend_coefficients(cf, r, K, ev, ginv_inf, ginv):
@@ -119,7 +118,7 @@ class CrushableFoam:
     def initial_state(self, n: int) -> MaterialState:
         """Undeformed, stress-free state: F = I, b^e = I, eps_v_p = 0, rho* = rho*_0."""
         return MaterialState(
-            F=np.tile(_IDENTITY_F, (n, 1)),
+            F=np.tile(IDENTITY_F, (n, 1)),
             be=np.tile(_DELTA, (n, 1)),
             eps_v_p=np.zeros(n),
             tau=np.zeros((n, 4)),
@@ -226,7 +225,7 @@ class CrushableFoam:
             j = F11 * F22 - F12 * F21
             bad = ~(np.isfinite(Fc).all(axis=0) & (j > 0) & (F33 > 0))
         if bad.any():
-            Fc[:, bad] = _IDENTITY_F[:, None]
+            Fc[:, bad] = IDENTITY_F[:, None]
             j = F11 * F22 - F12 * F21
 
         # G_n = F_n^-1 b^e_n F_n^-T
