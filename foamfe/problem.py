@@ -16,6 +16,7 @@ EPS_U_FACTOR = 1e4
 
 
 def solver_settings(case) -> SolverSettings:
+    """The :class:`SolverSettings` of a case's [loading], [solver] and [contact]."""
     lo, so, co = case.loading, case.solver, case.contact
     return SolverSettings(steps=lo.steps, adaptive=lo.adaptive, outputs=lo.outputs,
                           max_steps=lo.max_steps, min_step=lo.min_step, growth=lo.growth,
@@ -28,6 +29,7 @@ def solver_settings(case) -> SolverSettings:
 
 
 def body_size(disc: Discretization) -> float:
+    """The body's largest extent in R or Z (mm): the length scale of the EBC tolerance."""
     return float(np.ptp(disc.mesh.nodes, axis=0).max())
 
 

@@ -211,7 +211,7 @@ class Context:
     def fail(self, field: str, message: str, allowed: str = "") -> CaseError:
         """The :class:`CaseError` for ``field`` (raise it at the call site)."""
         if field in self.overridden:
-            message += " (set on the command line)"
+            message += " (set by --set or --vary)"
         return CaseError(self.file, field, message, allowed)
 
 

@@ -214,6 +214,8 @@ def log_sym2(b11, b12, b22, D, L):
 @_jit
 def point(i, F, Fn, be_n, eps_n, tangent, model, law, rr, P, A, be, eps_out, tau,
           rho_out, failed, plastic, local, L, Je, Jt, coef, dl_in, dl_out):
+    """The update of point i (CrushableFoam._core at one point) into the output arrays;
+    L, Je, Jt and coef are the caller's scratch, dl_in the guesses (empty: none)."""
     rho0, cE, gamma, nu, alpha = model[0], model[1], model[2], model[3], model[4]
     b2, pt, pc0, ytol = model[5], model[6], model[7], model[8]
     elastic_only = model[10] != 0.0
@@ -677,6 +679,7 @@ def _new_G(F, be, out):
 
 @_jit
 def substep_scratch():
+    """The scratch arrays of :func:`substepped`, allocated once per thread block."""
     return (np.empty((1, 5)), np.empty((1, 5)), np.empty((1, 4)), np.empty((1, 4)), np.empty(1),
             np.empty((1, 5)), np.empty((1, 5, 5)), np.empty((1, 4)), np.empty(1),
             np.empty((1, 4)), np.empty(1), np.zeros(1, np.bool_), np.zeros(1, np.bool_),
