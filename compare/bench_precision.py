@@ -89,15 +89,13 @@ def lame_errors(run: dict, u: np.ndarray | None = None) -> dict:
 def _lame_odd_part_errors(run: dict, name: str, overrides: list[str]) -> dict:
     """:func:`lame_errors` of (u(p) - u(-p))/2, solving again with -p on the same
     discretization (module docstring); NaN errors when that run fails."""
-    from foamfe.case import build_material
-    from foamfe.problem import build_problem, solver_settings
-    from foamfe.solver import Solver
+    from .run import build_solver
 
     case = run["solver"].case
     i = next(k for k, bc in enumerate(case.boundary) if bc.where == "inner")
     flipped = load(name, overrides + [f"boundary.{i}.pressure={-case.boundary[i].pressure}"])
-    minus = Solver(build_problem(flipped, run["solver"].problem.disc, build_material(flipped)),
-                   solver_settings(flipped))
+    disc = run["solver"].problem.disc
+    minus = build_solver(flipped, disc.method, disc=disc)
     status, reason = minus.run()
     if status != "finished":
         nan = float("nan")

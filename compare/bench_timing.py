@@ -36,14 +36,10 @@ def _homogeneous_u(disc, H: float, dz: float) -> np.ndarray:
 
 def build_solver(case, method: str):
     """(solver, set-up seconds) of ``case`` with ``method``, built as ``run_method`` does."""
-    from foamfe.case import build_material, build_mesh
-    from foamfe.problem import build_problem, solver_settings
-    from foamfe.solver import Solver
+    from compare.run import build_solver as build
 
     t0 = time.perf_counter()
-    from compare.run import build_discretization
-    disc = build_discretization(case, build_mesh(case), method)
-    solver = Solver(build_problem(case, disc, build_material(case)), solver_settings(case))
+    solver = build(case, method)
     return solver, time.perf_counter() - t0
 
 

@@ -141,6 +141,18 @@ def node_fields(solver) -> dict[str, np.ndarray] | None:
     return None if t_N is None else {"t_N": t_N}
 
 
+def build_solver(case, method: str, mesh=None, disc=None):
+    """The :class:`foamfe.solver.Solver` of ``case`` with ``method``: on ``disc`` if
+    given, else on the discretization of ``mesh`` (default: the case's mesh)."""
+    from foamfe.case import build_material, build_mesh
+    from foamfe.problem import build_problem, solver_settings
+    from foamfe.solver import Solver
+
+    if disc is None:
+        disc = build_discretization(case, build_mesh(case) if mesh is None else mesh, method)
+    return Solver(build_problem(case, disc, build_material(case)), solver_settings(case))
+
+
 def _frozen(data: dict) -> dict:
     """A deep copy of checkpoint data (the solver may reuse its arrays)."""
     return {k: (np.array(v, copy=True) if isinstance(v, np.ndarray) else v)
@@ -157,17 +169,13 @@ def run_method(case, method: str, mesh, out: Path, quiet: bool = False,
     The checkpoint written on a stop or an interruption is the state of the last
     converged step, i.e. of the last row of ``curve.csv``.
     """
-    from foamfe.case import build_material
     from foamfe.output import RunWriter
-    from foamfe.problem import build_problem, solver_settings
-    from foamfe.solver import Solver
 
     t0 = time.perf_counter()
     with SignalGuard() as guard:
         try:
-            disc = build_discretization(case, mesh, method)
-            material = build_material(case)
-            solver = Solver(build_problem(case, disc, material), solver_settings(case))
+            solver = build_solver(case, method, mesh)
+            disc = solver.problem.disc
             setup = time.perf_counter() - t0
         except (KeyboardInterrupt, _Terminated) as err:
             name = "SIGINT" if isinstance(err, KeyboardInterrupt) else "SIGTERM"

@@ -118,18 +118,14 @@ def load(entry, extra=()):
 
 def solve(case, method: str, disc=None) -> Outcome:
     """Run ``case`` with ``method`` to the end (or the stop); never raises."""
-    from foamfe.case import build_material, build_mesh
-    from foamfe.problem import build_problem, solver_settings
-    from foamfe.solver import Solver
+    from foamfe.case import CaseError
 
-    from compare.run import build_discretization
+    from compare.run import build_solver
 
     t0 = time.perf_counter()
     try:
-        if disc is None:
-            disc = build_discretization(case, build_mesh(case), method)
-        solver = Solver(build_problem(case, disc, build_material(case)), solver_settings(case))
-    except ValueError as e:  # EFGStabilityError and other set-up refusals
+        solver = build_solver(case, method, disc=disc)
+    except (ValueError, CaseError) as e:  # an unstable EFG support, other set-up refusals
         return Outcome("rejected", _first_line(e), wall=time.perf_counter() - t0)
     t1 = time.perf_counter()
     try:
