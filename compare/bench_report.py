@@ -8,6 +8,7 @@ from pathlib import Path
 import numpy as np
 
 from .bench_precision import equal_error_ratios, plot_study
+from .markdown import cell, table
 from .report import ASSEMBLY_PARTS
 
 log = logging.getLogger(__name__)
@@ -15,10 +16,13 @@ log = logging.getLogger(__name__)
 PIECES = ("kinematics", "material", "contact", "constraints", "assembly", "gather", "linear")
 
 
-def _f(x, fmt=".3g") -> str:
-    if x is None or (isinstance(x, float) and not np.isfinite(x)):
-        return "—"
-    return format(x, fmt) if isinstance(x, (int, float)) else str(x)
+def _f(x, spec: str = ".3g") -> str:
+    """A cell of the bench's tables: three significant digits unless told."""
+    return cell(x, spec)
+
+
+def _table(header: list[str], rows: list[list]) -> list[str]:
+    return table(header, rows, ".3g")
 
 
 def write_figures(res: dict, out: Path) -> list[Path]:
@@ -98,12 +102,6 @@ PRECISION_ERRORS = {
     "homogeneous": "Error: relative difference of the final force from the semi-analytic "
                    "uniaxial-stress force at the top face's actual displacement.",
 }
-
-
-def _table(header: list[str], rows: list[list]) -> list[str]:
-    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
-    lines += ["| " + " | ".join(_f(c) for c in row) + " |" for row in rows]
-    return lines + [""]
 
 
 def _case_time_split(cases: dict) -> list[str]:

@@ -13,6 +13,7 @@ import logging
 import platform
 from pathlib import Path
 
+from compare.markdown import cell
 from foamfe.compat import tomllib
 
 log = logging.getLogger(__name__)
@@ -73,17 +74,7 @@ def software_versions() -> dict[str, str]:
 
 def fmt(v, digits: int = 4) -> str:
     """A compact string for a table cell (numbers to ``digits`` significant digits)."""
-    if v is None:
-        return "–"
-    if isinstance(v, bool):
-        return "yes" if v else "no"
-    if isinstance(v, int):
-        return str(v)
-    if isinstance(v, float):
-        return f"{v:.{digits}g}"
-    if isinstance(v, (list, tuple)):
-        return "[" + ", ".join(fmt(x, digits) for x in v) + "]"
-    return str(v)
+    return cell(v, f".{digits}g")
 
 
 def pct(v) -> str:

@@ -30,6 +30,7 @@ from pathlib import Path
 
 import numpy as np
 
+from compare.markdown import table
 from compare.metrics import METHODS
 
 log = logging.getLogger(__name__)
@@ -529,20 +530,6 @@ def _figures(out: Path, res: dict) -> dict[str, str]:
 
 # ----------------------------------------------------------------- report
 
-def _fmt(v, spec=".4g") -> str:
-    if v is None or (isinstance(v, float) and math.isnan(v)):
-        return "–"
-    if isinstance(v, float):
-        return format(v, spec)
-    return str(v)
-
-
-def _table(header: list[str], rows: list[list]) -> list[str]:
-    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
-    lines += ["| " + " | ".join(_fmt(c) for c in r) + " |" for r in rows]
-    return lines + [""]
-
-
 def write_report(out: Path, res: dict, figs: dict, cfg: StabilityConfig, wall: float,
                  version: str = "") -> Path:
     """``DIR/STABILITY.md`` from the study results."""
@@ -557,11 +544,11 @@ def write_report(out: Path, res: dict, figs: dict, cfg: StabilityConfig, wall: f
           "Step counts tried in ascending order until the first that reaches t = 1; "
           "'none' means no count tried converged.", ""]
     summ = steps_summary(res["steps"])
-    L += _table(["case", "method", "fewest steps", "counts tried", "furthest t reached"],
+    L += table(["case", "method", "fewest steps", "counts tried", "furthest t reached"],
                 [[r["case"], r["method"].upper(), r["fewest"] or "none",
                   ", ".join(map(str, r["tried"])), r["t_max"]] for r in summ])
     L += ["Every attempt:", ""]
-    L += _table(["case", "method", "steps", "status", "t reached", "iterations", "wall (s)",
+    L += table(["case", "method", "steps", "status", "t reached", "iterations", "wall (s)",
                  "reason"],
                 [[r["case"], r["method"].upper(), r["steps"], r["status"], r["t_reached"],
                   r["iterations"], r["wall"], _short(r["reason"])] for r in res["steps"]])
@@ -572,7 +559,7 @@ def write_report(out: Path, res: dict, figs: dict, cfg: StabilityConfig, wall: f
           "set to factor × its median 'auto' value (contact: 10 E/h per facet, tangential "
           "0.1 of it; EFG EBC: 1e4 E/h), the others left 'auto'. Change = final force "
           "relative to the all-'auto' run of the same method (goal ≤ 0.5 %).", ""]
-    L += _table(["method", "penalty", "factor", "value (N/mm³)", "status", "final force (N)",
+    L += table(["method", "penalty", "factor", "value (N/mm³)", "status", "final force (N)",
                  "change (%)", "iterations", "steps", "reason"],
                 [[r["method"].upper(), r["key"], r["factor"], r["value"], r["status"],
                   r["force"], None if r["change"] is None else 100 * r["change"],
@@ -586,7 +573,7 @@ def write_report(out: Path, res: dict, figs: dict, cfg: StabilityConfig, wall: f
           "(the set-up refuses > 1e12 or fewer than m neighbours); force error: max over "
           "the curve of |F − F_semi-analytic| / max |F_semi-analytic|; wall = set-up + solve.",
           ""]
-    L += _table(["basis", "s", "accepted", "min neighbours", "cond max", "cond median",
+    L += table(["basis", "s", "accepted", "min neighbours", "cond max", "cond median",
                  "status", "force error", "iterations", "wall (s)", "message"],
                 [[r["basis"], r["s"], "yes" if r["accepted"] else "no", r.get("count_min"),
                   r.get("cond_max"), r.get("cond_median"), r.get("status"),
@@ -597,7 +584,7 @@ def write_report(out: Path, res: dict, figs: dict, cfg: StabilityConfig, wall: f
     L += ["## 4. Plateau material (h = 0, s_d = 0)", "",
           f"Case `{cfg.plateau_case[0]}` with {', '.join(cfg.plateau_case[1])}; adaptive "
           "stepping, displacement control.", ""]
-    L += _table(["method", "status", "steps", "iterations", "t", "final force (N)",
+    L += table(["method", "status", "steps", "iterations", "t", "final force (N)",
                  "force error", "wall (s)", "reason"],
                 [[r["method"].upper(), r["status"], r["steps"], r["iterations"], r["t"],
                   r["force"], r.get("force_error"), r["wall"], _short(r["reason"])]
@@ -606,7 +593,7 @@ def write_report(out: Path, res: dict, figs: dict, cfg: StabilityConfig, wall: f
     L += ["## 5. Extreme compression", "",
           f"Case `{cfg.extreme_case[0]}` with {', '.join(cfg.extreme_case[1])}, the plate "
           "driven to each depth with adaptive stepping.", ""]
-    L += _table(["depth (mm)", "method", "status", "reached (mm)", "steps", "iterations",
+    L += table(["depth (mm)", "method", "status", "reached (mm)", "steps", "iterations",
                  "force (N)", "wall (s)", "reason"],
                 [[r["depth"], r["method"].upper(), r["status"], r["reached"], r["steps"],
                   r["iterations"], r["force"], r["wall"], _short(r["reason"], 120)]
@@ -618,7 +605,7 @@ def write_report(out: Path, res: dict, figs: dict, cfg: StabilityConfig, wall: f
           "increment per size (principal log stretches uniform in ±size, shears ±size/2) "
           "in a single update. Rate = failed / admissible (det F > 0); error = |τ − τ_ref| / "
           "max(|τ_ref|, p_c0) against 256 substeps, at the points that succeeded.", ""]
-    L += _table(["size", "substeps", "admissible", "plastic", "failed", "rate (%)",
+    L += table(["size", "substeps", "admissible", "plastic", "failed", "rate (%)",
                  "error median", "error max", "wall (s)"],
                 [[r["size"], str(r["substeps"] or "none"), r["points"], r["plastic"],
                   r["failed"], 100 * r["rate"], r["err_median"], r["err_max"], r["wall"]]
