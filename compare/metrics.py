@@ -482,11 +482,14 @@ def write_metrics(out: Path, runs: dict[str, MethodRun] | None = None, case=None
     """Write ``out/metrics.json`` (:func:`compute_metrics`); returns its path.
 
     Keys: case; methods -> {status, reason, steps, newton_iterations, wall_time, dofs,
-    cells, points, t_final, final_displacement, final_force, peak_force,
-    peak_displacement, curve_rows, snapshots}; stopped_early (methods not finished);
-    analytic -> {method: {max, rms, range, reference_peak}} or None; comparison ->
-    {reference: "fem", curve: {max, rms, range, reference_peak}, peak_force,
-    final_force, fields: {t, u|q|p|eps_v_p|rho_rel: {max, rel_l2, ref_max}}} or None.
+    cells, points, lost_ellipticity_points, factorizations (and the other linear-solver
+    counts), time_split, t_final, final_displacement, final_force, peak_force,
+    peak_displacement, curve_rows, snapshots, and with stabilization viscous_max and
+    viscous_work_fraction}; stopped_early (methods not finished); analytic -> {method:
+    {max, rms, range, reference_peak}} or None; comparison -> {reference: "fem", curve:
+    {max, rms, range, reference_peak}, force_at_common_end (when the runs end at
+    different displacements), peak_force (with up_to), final_force, fields: {t,
+    u|q|p|eps_v_p|rho_rel: {max, rel_l2, ref_max}}} or None.
     """
     metrics = compute_metrics(out, runs, case)
     path = Path(out) / "metrics.json"

@@ -48,6 +48,12 @@ class Mesh6:
         d = v - np.roll(v, -1, axis=1)
         return np.hypot(d[..., 0], d[..., 1]).max(axis=1)
 
+    def edge_size(self, name: str) -> np.ndarray:
+        """(ne,) reference length of each boundary edge of ``name`` (mm), end to end."""
+        e = self.edges[name]
+        d = self.nodes[e[:, 1]] - self.nodes[e[:, 0]]
+        return np.hypot(d[:, 0], d[:, 1])
+
 
 def graded(n: int, ratio: float = 1.0) -> np.ndarray:
     """``n + 1`` points on [0, 1] with consecutive intervals in geometric ``ratio``.

@@ -14,9 +14,7 @@ from .quadrature import line_rule
 def edge_lengths(mesh: Mesh6, name: str, n: int = 3) -> np.ndarray:
     """Reference length element ds * w_q of each of the ``n`` Gauss points per edge on a
     named edge, in the order of :func:`foamfe.quadrature.edge_points` (edge by edge)."""
-    e = mesh.edges[name]
-    d = mesh.nodes[e[:, 1]] - mesh.nodes[e[:, 0]]
-    return np.outer(np.hypot(d[:, 0], d[:, 1]), line_rule(n)[1]).ravel()
+    return np.outer(mesh.edge_size(name), line_rule(n)[1]).ravel()
 
 
 def with_weight(points: PointSet, weight: np.ndarray) -> PointSet:

@@ -290,7 +290,7 @@ def test_augmented_lagrangian_removes_penetration():
             r = contact_response(pl, np.array([[0.0, z]]), 0.0, lam, eps, weight=[w])
             res = k * (z - 1.0) + P - r.f[0, 1] * w
             z -= res / (k - r.K[0, 1, 1] * w)
-        if laws.augmentation_converged(r, lam, tol_gap=1e-10, tol_lambda=1e-10):
+        if laws.augmentation_converged(r, lam, eps, tol_gap=1e-10):
             break
         lam = laws.update_multipliers(r)
     assert it < 200 and abs(z) < 1e-10

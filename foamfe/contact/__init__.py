@@ -1,13 +1,14 @@
 """Rigid obstacles, unilateral contact (augmented Lagrangian) and Coulomb friction.
 
-Typical use by a solver, per obstacle and boundary point set::
-
-    pair = ContactPair(obstacle, points, *auto_penalty(E, h))
-    resp = pair.evaluate(u, t)            # tractions f and tangent K = df/dx
-    r_c, K_c = pair.assemble(resp, ndofs)  # residual -= r_c, tangent -= K_c
-    ...                                    # after Newton converged:
-    if pair.augment(resp, tol_gap): pair.commit(resp)  # else re-solve the step
-    resp.load                              # the load on the curve (N, over 2 pi)
+The solver sees each obstacle as one boundary term, :class:`foamfe.contact.term.ContactTerm`
+(built by :func:`~foamfe.contact.term.contact_terms` from a case): ``evaluate`` gives
+the tractions and their tangent at the boundary points, the shared assembly scatters
+them, ``augment`` runs the Uzawa updates after a converged Newton solve, and
+``commit`` / ``rollback`` keep the multipliers and the friction history of the last
+converged step. The laws (:mod:`.laws`), the obstacles' projections (:mod:`.obstacles`)
+and a compiled response (:mod:`.kernel`) are below it; :class:`ContactPair` holds a
+term's state, and with :func:`assemble` (a plain COO assembly) it is the reference the
+tests check the tangent with.
 """
 
 from .assembly import ContactPair, assemble, current_positions, facet_size

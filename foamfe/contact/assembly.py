@@ -1,8 +1,9 @@
-"""Contact through the point-set contract: nodal forces, tangent, and a small driver.
+"""A contact pair's state, and a plain assembly of its nodal forces and tangent.
 
-The solver's residual is ``R(u) = f_int - f_ext - r_c`` with the contact force vector
-``r_c`` and tangent ``K_c = d r_c / du`` from :func:`assemble`; use
-``K_int - K_c`` in Newton's method.
+:class:`ContactPair` keeps one obstacle's multipliers and friction history (what
+:class:`foamfe.contact.term.ContactTerm` commits and rolls back); :func:`assemble`
+scatters a response into ``r_c = sum_p N^T f_p w_p`` and ``K_c = d r_c / du`` by COO,
+the reference against which the tests check the shared assembly's contact rows.
 """
 
 from __future__ import annotations
@@ -24,9 +25,7 @@ def current_positions(points: PointSet, u: np.ndarray) -> np.ndarray:
 
 def facet_size(mesh: Mesh6, name: str) -> np.ndarray:
     """(ne,) length of each boundary edge ``name`` (index it with ``points.cell``)."""
-    e = mesh.edges[name]
-    d = mesh.nodes[e[:, 1]] - mesh.nodes[e[:, 0]]
-    return np.hypot(d[:, 0], d[:, 1])
+    return mesh.edge_size(name)
 
 
 def assemble(points: PointSet, response: ContactResponse, ndofs: int):
@@ -88,11 +87,11 @@ class ContactPair:
         """``(r, K)`` of :func:`assemble` for this pair."""
         return assemble(self.points, response, ndofs)
 
-    def augment(self, response: ContactResponse, tol_gap: float,
-                tol_lambda: float | None = 1e-3) -> bool:
-        """After a converged Newton solve: True if the augmentation has converged,
-        otherwise update the multipliers (``lambda_N <- t_N``) and return False."""
-        if augmentation_converged(response, self.lam, tol_gap, tol_lambda):
+    def augment(self, response: ContactResponse, tol_gap: float) -> bool:
+        """After a converged Newton solve: True if the augmentation has converged
+        (:func:`~foamfe.contact.laws.augmentation_converged`), otherwise update the
+        multipliers (``lambda_N <- t_N``) and return False."""
+        if augmentation_converged(response, self.lam, self.eps_N, tol_gap):
             return True
         self.lam = update_multipliers(response)
         return False

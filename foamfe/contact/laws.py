@@ -215,20 +215,18 @@ def update_multipliers(response: ContactResponse) -> np.ndarray:
     return response.t_N.copy()
 
 
-def augmentation_converged(response: ContactResponse, lam_N, tol_gap: float,
-                           tol_lambda: float | None = 1e-3) -> bool:
-    """True when the penetration is at most ``tol_gap`` (mm) and the multipliers
-    changed by at most ``tol_lambda`` relative to the largest normal traction
-    (``tol_lambda = None``: the penetration test alone):
+def augmentation_converged(response: ContactResponse, lam_N, eps_N,
+                           tol_gap: float) -> bool:
+    """True when the penetration and the change of the multipliers, measured as the gap
+    it corresponds to, are both at most ``tol_gap`` (mm), so that one tolerance governs
+    both whatever the penalty:
 
     .. math:: \\max(-g) \\le tol_{gap}, \\quad
-              \\max|t_N - \\lambda_N| \\le tol_\\lambda \\max(t_N)
+              \\max |t_N - \\lambda_N| / \\varepsilon_N \\le tol_{gap}
     """
-    change = np.max(np.abs(response.t_N - lam_N), initial=0.0)
-    scale = np.max(response.t_N, initial=0.0)
-    ok = response.penetration <= tol_gap and (
-        tol_lambda is None or change <= tol_lambda * scale)
-    log.debug("contact augmentation: penetration %.3e mm, multiplier change %.3e MPa",
+    change = np.max(np.abs(response.t_N - lam_N) / eps_N, initial=0.0)
+    ok = response.penetration <= tol_gap and change <= tol_gap
+    log.debug("contact augmentation: penetration %.3e mm, multiplier change %.3e mm",
               response.penetration, change)
     return bool(ok)
 

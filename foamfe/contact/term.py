@@ -7,7 +7,7 @@ import numpy as np
 from ..assembly import PointOperator
 from ..points import concatenate
 from .assembly import ContactPair, facet_size
-from .laws import auto_penalty, contact_response, update_multipliers
+from .laws import auto_penalty, contact_response
 from .obstacles import Plate, Polyline, Punch, Sphere
 
 
@@ -54,18 +54,9 @@ class ContactTerm:
         return -self.response.f, -self.response.K
 
     def augment(self, y: np.ndarray, t: float) -> bool:
-        r"""Uzawa update until the penetration and the multiplier change are small.
-
-        The change of the multipliers is measured as the gap it corresponds to,
-        :math:`\max |t_N - \lambda_N| / \varepsilon_N \le tol_{gap}`, so one
-        tolerance (mm) governs both criteria whatever the penalty.
-        """
-        r, p = self.response, self.pair
-        change = np.max(np.abs(r.t_N - p.lam) / p.eps_N, initial=0.0)
-        if r.penetration <= self.tol_gap and change <= self.tol_gap:
-            return True
-        p.lam = update_multipliers(r)
-        return False
+        """Uzawa update until the penetration and the multiplier change are small
+        (:meth:`ContactPair.augment` of the last evaluation)."""
+        return self.pair.augment(self.response, self.tol_gap)
 
     def commit(self) -> None:
         self.pair.commit(self.response)
