@@ -4,20 +4,27 @@ STABILITY.md)."""
 from __future__ import annotations
 
 import math
+import numbers
 
-#: what a table shows for a missing or non-finite value
+import numpy as np
+
+#: what a table shows for a missing value (None or NaN)
 MISSING = "–"
 
 
 def cell(value, spec: str = ".4g") -> str:
-    """A table cell: floats by ``spec``, integers as they are, booleans as yes/no,
-    lists element by element, None and non-finite numbers as :data:`MISSING`."""
+    """A table cell: real numbers by ``spec`` (±inf as "inf": a singular matrix's
+    condition number, say), integers as they are, booleans as yes/no, lists element by
+    element, None and NaN as :data:`MISSING`."""
     if value is None:
         return MISSING
-    if isinstance(value, bool):
+    if isinstance(value, (bool, np.bool_)):
         return "yes" if value else "no"
-    if isinstance(value, float):
-        return format(value, spec) if math.isfinite(value) else MISSING
+    if isinstance(value, numbers.Real) and not isinstance(value, numbers.Integral):
+        value = float(value)
+        if math.isnan(value):
+            return MISSING
+        return format(value, spec) if math.isfinite(value) else ("inf" if value > 0 else "-inf")
     if isinstance(value, (list, tuple)):
         return "[" + ", ".join(cell(v, spec) for v in value) + "]"
     return str(value)

@@ -222,6 +222,7 @@ def run_method(case, method: str, mesh, out: Path, quiet: bool = False,
                     row.update(viscous=rec.viscous, viscous_work=rec.viscous_work)
                 writer.write_step(row)
                 committed = _frozen(solver.checkpoint())  # only once its row is written
+                summary.update(steps=rec.step, newton_iterations=solver.total_iterations)
                 if rec.output and case.output.fields:
                     writer.write_fields(rec.t, solver.u, point_fields(solver),
                                         node_fields(solver))
@@ -230,8 +231,7 @@ def run_method(case, method: str, mesh, out: Path, quiet: bool = False,
                 now = time.perf_counter()
                 output += now - t_out
                 wall = wall0 + now - t0
-                summary.update(steps=rec.step, newton_iterations=solver.total_iterations,
-                               wall_time=wall, **solver.linear.stats,
+                summary.update(wall_time=wall, **solver.linear.stats,
                                time_split=time_split(solver, setup, output, wall))
             if bar is not None:
                 bar.update(rec.t - bar.n)
@@ -256,17 +256,23 @@ def run_method(case, method: str, mesh, out: Path, quiet: bool = False,
             wall = wall0 + time.perf_counter() - t0
             summary.update(status=status, reason=reason, wall_time=wall,
                            **solver.linear.stats,
-                           time_split=time_split(solver, setup, output, wall),
-                           lost_ellipticity_points=lost_ellipticity(solver))
-            if status != "finished":
+                           time_split=time_split(solver, setup, output, wall))
+            if status != "finished":   # the state to resume from, before anything else
                 writer.save_checkpoint({**committed, "wall_time": summary["wall_time"]})
+            at_last_row = float(committed["t"]) == solver.t  # not after a failed write
+            try:
+                if at_last_row:
+                    summary["lost_ellipticity_points"] = lost_ellipticity(solver)
                 snaps = writer.snapshots()
-                at_last_row = float(committed["t"]) == solver.t  # not after a failed write
-                if case.output.fields and solver.step and at_last_row and (
-                        not snaps or snaps[-1][0] < solver.t):
+                if status != "finished" and case.output.fields and solver.step \
+                        and at_last_row and (not snaps or snaps[-1][0] < solver.t):
                     # the last converged state, where the run stopped, as a snapshot too
                     writer.write_fields(solver.t, solver.u, point_fields(solver),
                                         node_fields(solver))
+            except Exception:
+                if status != "failed":
+                    raise
+                log.exception("%s: the last snapshot failed too", method.upper())
             writer.write_summary(summary)
     (log.info if status == "finished" else log.warning)(
         "%s: %s (%s) — %d steps, %d Newton iterations, %.2f s, %d DOFs", method.upper(),
@@ -302,7 +308,12 @@ def check_restart_case(out: Path, text: str) -> None:
     from foamfe.case import CaseError
 
     path = Path(out) / "case.toml"
-    old, new = tomllib.loads(path.read_text()), tomllib.loads(text)
+    try:
+        old = tomllib.loads(path.read_text())
+    except (OSError, ValueError) as err:
+        raise CaseError(path, "--restart", f"unreadable ({type(err).__name__}: {err})",
+                        "the case.toml a run wrote") from None
+    new = tomllib.loads(text)
     changed = sorted(k for k in set(old) | set(new)
                      if k not in RESTART_MUTABLE and old.get(k) != new.get(k))
     if changed:
@@ -313,24 +324,24 @@ def check_restart_case(out: Path, text: str) -> None:
 
 
 def _drop_results_of_another_case(out: Path, text: str, methods) -> None:
-    """Before a fresh run into ``out``: remove the results of the methods not run now if
-    ``out/case.toml`` is another case for them (for FEM's, [efg] may differ), so that the
-    report never compares two cases. (The methods run now start afresh anyway.)"""
+    """Before a fresh run into ``out``: remove each method's results that belong to
+    another case than ``text`` (``out/case.toml`` differs outside [case] and [output],
+    and for FEM's results outside [efg] too; or is missing or unreadable), the methods
+    about to run included (their set-up may still fail), so that ``out`` never holds,
+    and a report never compares, two cases."""
     import shutil
 
     path = Path(out) / "case.toml"
-    if not path.exists():
-        return
     try:
         old = tomllib.loads(path.read_text())
-    except (OSError, ValueError):   # not one of ours: nothing in it can be trusted
+    except (OSError, ValueError):   # none, or not one of ours: nothing in it can be trusted
         old = None
     new = tomllib.loads(text)
     for method in METHODS:
         d = Path(out) / method
-        if method in methods or not (d / "run.json").exists():
+        if not ((d / "run.json").exists() or (d / "curve.csv").exists()):
             continue
-        ignored = {"efg"} if method == "fem" else set()
+        ignored = {"case", "output"} | ({"efg"} if method == "fem" else set())
         if old is not None and all(old.get(k) == new.get(k)
                                    for k in set(old) | set(new) if k not in ignored):
             continue
@@ -351,8 +362,8 @@ def _finished_summary(out: Path, method: str) -> dict | None:
 
 def run_case(case, methods=METHODS, out: Path | None = None, quiet: bool = False,
              restart: Path | None = None) -> int:
-    """Run ``case`` with each method; exit status 0 (all finished) or 1 (stopped early
-    or interrupted). With ``restart`` methods that finished are kept as they are and
+    """Run ``case`` with each method; exit status 0 (all finished) or 1 (stopped early,
+    interrupted or failed). With ``restart`` methods that finished are kept as they are and
     the others resume from their checkpoints."""
     from foamfe.case import build_mesh, case_to_toml
     from foamfe.output import write_case_toml

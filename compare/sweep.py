@@ -215,8 +215,9 @@ def run_task(case_text: str, overrides: list[str], method: str, run_dir: str,
     Returns
     -------
     The sweep row (without the varied keys). Never raises for a bad case or a failed
-    run: status "rejected" (CaseError) or "failed" (any other exception; the traceback
-    goes to ``run_dir/<method>/error.txt``).
+    run: status "rejected" (CaseError) or "failed" (any other exception: one in the
+    solve is recorded by ``run_method`` in run.json with its results kept, one outside
+    it leaves its traceback in ``run_dir/<method>/error.txt``).
     """
     from foamfe.case import CaseError, build_mesh, case_to_toml
     from foamfe.output import write_case_toml

@@ -136,6 +136,8 @@ def test_a_pressure_that_can_do_no_work_is_rejected():
     assert error_of(both).field == "boundary.1.pressure"
     side = MINIMAL + '[[boundary]]\nwhere = "outer"\nur = 0\npressure = 0.01\n'
     assert error_of(side).field == "boundary.2.pressure"
+    split = MINIMAL + '[[boundary]]\nwhere = "top"\npressure = 0.01\n'   # in two entries
+    assert error_of(split).field == "boundary.2.pressure"
     # on a cone's inclined wall ur alone leaves the pressure work to do
     cone = MINIMAL.replace('kind = "cylinder"\nradius = 25', 'kind = "frustum"\n'
                            'radius_bottom = 25\nradius_top = 15')
@@ -144,16 +146,28 @@ def test_a_pressure_that_can_do_no_work_is_rejected():
 
 
 def test_an_obstacle_travel_through_the_whole_body_is_rejected():
-    base = MINIMAL.replace("uz = -1", "ur = 0")
-    plate = '[[obstacle]]\nkind = "plate"\npoint = [0, 50]\nnormal = [0, -1]\n'
-    assert error_of(base + plate + "displacement = [0, -50]\n").field == \
-        "obstacle.0.displacement"
-    assert parse_case(base + plate + "displacement = [0, -49]\n").obstacle
-    # sliding along the plate is not travel into the body
-    assert parse_case(base + plate + "displacement = [-100, -1]\n").obstacle
-    sphere = '[[obstacle]]\nkind = "sphere"\ncenter = [0, 60]\nradius = 10\n'
-    assert error_of(base + sphere + "displacement = [0, -50]\n").field == \
-        "obstacle.0.displacement"
+    base = MINIMAL.replace("uz = -1", "ur = 0")   # a 50 mm high cylinder
+
+    def through(obstacle: str, d: str) -> bool:
+        text = base + obstacle + f"displacement = {d}\n"
+        try:
+            parse_case(text)
+        except CaseError as e:
+            assert e.field == "obstacle.0.displacement", str(e)
+            return True
+        return False
+
+    plate = '[[obstacle]]\nkind = "plate"\npoint = [0, 52]\nnormal = [0, -1]\n'  # 2 mm gap
+    assert through(plate, "[0, -52]") and not through(plate, "[0, -51.5]")
+    assert not through(plate, "[-100, -1]")     # sliding along the plate
+    assert not through(plate, "[0, 100]")       # moving away
+    sphere = '[[obstacle]]\nkind = "sphere"\ncenter = [0, 61]\nradius = 10\n'  # 1 mm gap
+    assert through(sphere, "[0, -51]") and not through(sphere, "[0, -50.5]")
+    assert not through(sphere, "[0, 100]")
+    below = '[[obstacle]]\nkind = "sphere"\ncenter = [0, -10]\nradius = 10\n'
+    assert through(below, "[0, 50]") and not through(below, "[0, -100]")
+    punch = '[[obstacle]]\nkind = "punch"\ntip = [0, 50]\nradius = 5\n'
+    assert through(punch, "[0, -50]") and not through(punch, "[0, -49]")
 
 
 def test_typo_gets_a_suggestion():

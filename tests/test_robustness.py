@@ -148,23 +148,27 @@ def test_no_converged_step_exit_1_and_clean_files(tmp_path):
     assert re.search(r"largest residual \S+ N in u_[rz] of node \d+ \(R = ", summary["reason"])
 
 
-@pytest.mark.parametrize("where", ["solver", "writer"])
-def test_an_internal_error_keeps_the_results_and_says_failed(tmp_path, monkeypatch, where):
+@pytest.mark.parametrize("where,steps", [("solver", 3), ("writer", 3), ("fields", 6)])
+def test_an_internal_error_keeps_the_results_and_says_failed(tmp_path, monkeypatch, where,
+                                                             steps):
     """A defect that raises in the 4th step (in the solver's commit, or in writing its
-    curve row) ends the run as "failed" with the error named; the three converged steps
-    stay on disk, consistent, and the run resumes from them."""
+    curve row), or in every field snapshot after the first (the one at t = 0; the next
+    is due at step 6), ends the run as "failed" with the error named; the converged
+    steps written stay on disk, consistent, and the run resumes from them."""
     from foamfe.output import RunWriter
     from foamfe.solver import Solver
 
     from compare.cli import main
 
-    target, name = (Solver, "_commit") if where == "solver" else (RunWriter, "write_step")
+    target, name, first = {"solver": (Solver, "_commit", 4),
+                           "writer": (RunWriter, "write_step", 4),
+                           "fields": (RunWriter, "write_fields", 2)}[where]
     original = getattr(target, name)
     calls = {"n": 0}
 
     def broken(self, *args, **kw):
         calls["n"] += 1
-        if calls["n"] == 4:
+        if calls["n"] >= first:
             raise RuntimeError("a planted defect")
         return original(self, *args, **kw)
 
@@ -173,9 +177,9 @@ def test_an_internal_error_keeps_the_results_and_says_failed(tmp_path, monkeypat
     sets = [a for s in RESTART_SET for a in ("--set", s)]
     assert main(["run", str(CASE), "--out", str(out), "--method", "fem", "--quiet", *sets]) == 1
     summary, rows = check_consistent(out / "fem", "failed")
-    assert len(rows) == 3 and summary["steps"] == 3
+    assert len(rows) == steps and summary["steps"] == steps
     assert "RuntimeError: a planted defect" in summary["reason"]
-    assert "after step 3" in summary["reason"]
+    assert f"after step {steps}" in summary["reason"]
     monkeypatch.setattr(target, name, original)
     assert main(["run", str(CASE), "--restart", str(out), "--method", "fem", "--quiet",
                  *sets]) == 0
@@ -315,6 +319,11 @@ def test_results_directories_are_checked_before_use(tmp_path, capsys):
     assert run("--out", str(out), "--method", "efg", "--set", "material.sigma_c0=0.06",
                "--set", "efg.support_factor=2.0")[0] == 0
     assert (out / "fem" / "run.json").exists() and (out / "efg" / "run.json").exists()
+    # another case whose set-up fails still leaves no result of the old case behind
+    code, err = run("--out", str(out), "--method", "efg", "--set", "efg.support_factor=0.6")
+    assert code == 2 and not (out / "fem").exists() and not (out / "efg").exists()
+    assert run("--out", str(out), "--set", "material.sigma_c0=0.06",
+               "--set", "efg.support_factor=2.0")[0] == 0
 
     summary = json.loads((out / "efg" / "run.json").read_text())
     (out / "efg" / "run.json").write_text(json.dumps({**summary, "status": "interrupted"}))

@@ -271,15 +271,6 @@ def _boundaries(ctx: Context, raw: Any, geometry: m.Geometry) -> tuple[m.Boundar
         if b.where == "axis" and b.pressure is not None:
             raise ctx.fail(f"{where}.pressure", "a pressure on the axis", "no pressure on "
                            "the axis (it has no area)")
-        vertical = b.where == "inner" or b.where == "outer" and (
-            geometry.kind != "frustum" or geometry.radius_bottom == geometry.radius_top)
-        if b.pressure is not None and (
-                b.ur is not None and b.uz is not None
-                or b.where in ("top", "bottom") and b.uz is not None
-                or vertical and b.ur is not None):
-            raise ctx.fail(f"{where}.pressure", f"a pressure on {b.where!r}, whose normal "
-                           "displacement is prescribed too (it would do no work)",
-                           "a pressure on an edge free to move along its normal")
         for comp in ("ur", "uz", "pressure"):
             if getattr(b, comp) is not None:
                 if (b.where, comp) in seen:
@@ -288,6 +279,16 @@ def _boundaries(ctx: Context, raw: Any, geometry: m.Geometry) -> tuple[m.Boundar
                                    "each component once per edge")
                 seen[b.where, comp] = i
         out.append(b)
+    for edge in sorted({e for e, comp in seen if comp == "pressure"}):  # over all entries
+        vertical = edge == "inner" or edge == "outer" and (
+            geometry.kind != "frustum" or geometry.radius_bottom == geometry.radius_top)
+        fixed = {comp for e, comp in seen if e == edge and comp != "pressure"}
+        if fixed == {"ur", "uz"} or edge in ("top", "bottom") and "uz" in fixed \
+                or vertical and "ur" in fixed:
+            raise ctx.fail(f"boundary.{seen[edge, 'pressure']}.pressure", f"a pressure on "
+                           f"{edge!r}, whose normal displacement is prescribed too (it "
+                           "would do no work)", "a pressure on an edge free to move along "
+                           "its normal")
     return tuple(out)
 
 
@@ -359,17 +360,36 @@ def _check_obstacle(ctx: Context, where: str, o: m.Obstacle, g: m.Geometry) -> N
         if any(a == b for a, b in zip(pts, pts[1:])):
             raise ctx.fail(f"{where}.points", "two consecutive points coincide",
                            "distinct consecutive points")
-    # travel towards the body (a plate along its normal, the others along the axis) that
-    # would pass through all of it: J -> 0 everywhere long before the end
-    if o.kind != "polyline":
-        toward = o.normal if o.kind == "plate" else (0.0, -1.0 if o.displacement[1] < 0 else 1.0)
-        travel = o.displacement[0] * toward[0] + o.displacement[1] * toward[1]
-        depth = [cr * toward[0] + cz * toward[1] for cr, cz in corners]
-        extent = max(depth) - min(depth)
-        if travel >= extent * (1.0 - _TOL):
-            raise ctx.fail(f"{where}.displacement", f"a travel of {travel:.4g} mm towards "
-                           f"the body, which is {extent:.4g} mm deep along it",
-                           "less travel than the body's depth along the motion")
+    through = _travel_through(o, g, corners)
+    if through is not None and through[0] >= through[1] - _TOL * scale:
+        raise ctx.fail(f"{where}.displacement", f"a travel of {through[0]:.4g} mm towards "
+                       f"the body takes the {o.kind}'s leading point {through[1]:.4g} mm "
+                       "from its start to the body's far side, through all of it",
+                       "an obstacle that stops inside the body (J -> 0 everywhere long "
+                       "before the far side)")
+
+
+def _travel_through(o: m.Obstacle, g: m.Geometry, corners) -> tuple[float, float] | None:
+    """(travel towards the body, the travel at which the obstacle's leading point would
+    reach the body's far side) of a plate (along its normal, which points at the body),
+    or a sphere or punch (along the axis); None when it moves away or along, for a
+    polyline, and for an axial obstacle narrower than a tube's hole."""
+    if o.kind == "plate":
+        (pr, pz), (nr, nz) = o.point, o.normal
+        travel = o.displacement[0] * nr + o.displacement[1] * nz
+        return (travel, max(cr * nr + cz * nz for cr, cz in corners) - (pr * nr + pz * nz)) \
+            if travel > 0 else None
+    if o.kind not in ("sphere", "punch") or o.radius <= (g.inner_radius or 0.0):
+        return None
+    dz = o.displacement[1]
+    if o.kind == "punch":        # it sits above the top face and pushes down
+        return (-dz, o.tip[1]) if dz < 0 else None
+    zc = o.center[1]
+    if dz < 0 and zc > 0.5 * g.height:   # from above, its lowest point to Z = 0
+        return -dz, zc - o.radius
+    if dz > 0 and zc < 0.5 * g.height:   # from below, its highest point to Z = H
+        return dz, g.height - (zc + o.radius)
+    return None
 
 
 def _outside_distance(x: tuple[float, float], poly: tuple) -> float:
