@@ -363,8 +363,8 @@ def _check_obstacle(ctx: Context, where: str, o: m.Obstacle, g: m.Geometry) -> N
     through = _travel_through(o, g, corners)
     if through is not None and through[0] >= through[1] - _TOL * scale:
         raise ctx.fail(f"{where}.displacement", f"a travel of {through[0]:.4g} mm towards "
-                       f"the body takes the {o.kind}'s leading point {through[1]:.4g} mm "
-                       "from its start to the body's far side, through all of it",
+                       f"the body, whose far side is {through[1]:.4g} mm from the "
+                       f"{o.kind}'s leading point: it would pass through all of it",
                        "an obstacle that stops inside the body (J -> 0 everywhere long "
                        "before the far side)")
 
