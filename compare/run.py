@@ -314,8 +314,7 @@ def check_restart_case(out: Path, text: str) -> None:
         raise CaseError(path, "--restart", f"unreadable ({type(err).__name__}: {err})",
                         "the case.toml a run wrote") from None
     new = tomllib.loads(text)
-    changed = sorted(k for k in set(old) | set(new)
-                     if k not in RESTART_MUTABLE and old.get(k) != new.get(k))
+    changed = _changed_sections(old, new, RESTART_MUTABLE)
     if changed:
         raise CaseError("<command line>", "--restart",
                         f"the case differs from {path} in [{'], ['.join(changed)}]",
@@ -323,7 +322,12 @@ def check_restart_case(out: Path, text: str) -> None:
                         f"(only [{'], ['.join(RESTART_MUTABLE)}] may change)")
 
 
-def _drop_results_of_another_case(out: Path, text: str, methods) -> None:
+def _changed_sections(old: dict, new: dict, ignored) -> list[str]:
+    """The top-level sections of two parsed cases that differ, but for ``ignored``."""
+    return sorted(k for k in set(old) | set(new) if k not in ignored and old.get(k) != new.get(k))
+
+
+def _drop_results_of_another_case(out: Path, text: str) -> None:
     """Before a fresh run into ``out``: remove each method's results that belong to
     another case than ``text`` (``out/case.toml`` differs outside [case] and [output],
     and for FEM's results outside [efg] too; or is missing or unreadable), the methods
@@ -342,8 +346,7 @@ def _drop_results_of_another_case(out: Path, text: str, methods) -> None:
         if not ((d / "run.json").exists() or (d / "curve.csv").exists()):
             continue
         ignored = {"case", "output"} | ({"efg"} if method == "fem" else set())
-        if old is not None and all(old.get(k) == new.get(k)
-                                   for k in set(old) | set(new) if k not in ignored):
+        if old is not None and not _changed_sections(old, new, ignored):
             continue
         log.warning("%s: removing %s, the results of another case (%s)", method.upper(), d,
                     path)
@@ -373,7 +376,7 @@ def run_case(case, methods=METHODS, out: Path | None = None, quiet: bool = False
     if restart is not None:
         check_restart_case(out, text)
     else:
-        _drop_results_of_another_case(out, text, methods)
+        _drop_results_of_another_case(out, text)
     out.mkdir(parents=True, exist_ok=True)
     write_case_toml(out, text)
     mesh = build_mesh(case)
