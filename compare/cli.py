@@ -65,7 +65,23 @@ def _input_error(field: str, message: str, allowed: str = ""):
 
 
 def _out_dir(args, case) -> Path:
-    return Path(args.out) if args.out else Path("results") / case.case.name
+    return _writable(Path(args.out) if args.out else Path("results") / case.case.name)
+
+
+def _writable(out: Path | None, create: bool = True) -> Path | None:
+    """``out``, created if need be; invalid input if it is a file or cannot be made."""
+    if out is None:
+        return None
+    if out.exists() and not out.is_dir():
+        raise _input_error("--out", f"{str(out)!r} is a file", "a directory (new or existing)")
+    if not create:
+        return out
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as err:
+        raise _input_error("--out", f"cannot create {str(out)!r} ({err.strerror or err})",
+                           "a directory this user may write") from None
+    return out
 
 
 def cmd_run(args) -> int:
@@ -86,7 +102,8 @@ def cmd_run(args) -> int:
     from compare.run import run_case
 
     methods = ["fem", "efg"] if args.method == "both" else [args.method]
-    return int(run_case(case, methods=methods, out=_out_dir(args, case), quiet=args.quiet,
+    out = None if restart is not None else _out_dir(args, case)
+    return int(run_case(case, methods=methods, out=out, quiet=args.quiet,
                         restart=restart))
 
 
@@ -101,12 +118,20 @@ def cmd_sweep(args) -> int:
     from compare.sweep import FINISHED, run_sweep
 
     methods = ["fem", "efg"] if args.method == "both" else [args.method]
+    both = sorted(set(vary) & {s.partition("=")[0].strip() for s in args.set or []})
+    if both:
+        raise _input_error("--vary", f"{', '.join(both)} also given by --set",
+                           "each key in either --set or --vary")
     try:
+        if args.out:   # created once the base case is valid
+            _writable(Path(args.out), create=False)
         rows = run_sweep(args.case, vary, methods=methods, out=args.out, sets=args.set or [],
                          workers=args.workers, scheduler=args.scheduler, quiet=args.quiet)
     except ExecutorError as e:
         raise _input_error("--scheduler", str(e), "the address of a running dask.distributed "
                            "scheduler, with dask installed") from None
+    except KeyboardInterrupt:   # stopped early, its rows kept: the exit status of a run
+        return EXIT_STOPPED
     return EXIT_OK if all(r.get("status") == FINISHED for r in rows) else EXIT_STOPPED
 
 
@@ -126,19 +151,21 @@ def cmd_plot(args) -> int:
 
 def cmd_bench(args) -> int:
     """Work-precision and timing studies: ``compare.bench.main(quick, out)``."""
+    out = _writable(Path(args.out)) if args.out else None
     from compare.bench import main as bench_main
 
     parts = [p.strip() for p in args.parts.split(",")] if args.parts else None
-    result = bench_main(args.quick, Path(args.out) if args.out else None, parts=parts,
+    result = bench_main(args.quick, out, parts=parts,
                         update=args.update)  # a bad --parts/--update: CaseError, exit 2
     return result if isinstance(result, int) else EXIT_OK
 
 
 def cmd_stability(args) -> int:
     """Numerical stress tests: ``compare.stability.main(out)``."""
+    out = _writable(Path(args.out)) if args.out else None
     from compare.stability import main as stability_main
 
-    result = stability_main(Path(args.out) if args.out else None)
+    result = stability_main(out)
     return result if isinstance(result, int) else EXIT_OK
 
 

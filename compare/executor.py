@@ -37,13 +37,15 @@ import logging
 import multiprocessing
 import os
 import signal
+import sys
 from dataclasses import dataclass, field
 from typing import Any, Callable
 
 log = logging.getLogger(__name__)
 
 #: environment variables read by OpenMP, OpenBLAS and MKL when they load
-THREAD_VARIABLES = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
+THREAD_VARIABLES = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS",
+                    "NUMBA_NUM_THREADS")
 
 
 class ExecutorError(Exception):
@@ -71,8 +73,12 @@ def limit_threads(n: int = 1) -> None:
 
 
 def limit_loaded_threads(n: int = 1) -> bool:
-    """Limit the numeric libraries already loaded to ``n`` threads, with threadpoolctl
-    when it is installed (returns whether it was)."""
+    """Limit the numeric libraries already loaded to ``n`` threads: numba's parallel
+    kernels, and the BLAS/OpenMP pools with threadpoolctl when it is installed (returns
+    whether it was)."""
+    numba = sys.modules.get("numba")
+    if numba is not None:
+        numba.set_num_threads(min(n, numba.config.NUMBA_NUM_THREADS))
     try:
         from threadpoolctl import threadpool_limits
     except ImportError:

@@ -61,6 +61,10 @@ def read_pvd(path: Path) -> list[tuple[float, Path]]:
     root = ET.parse(path).getroot()
     snaps = [(float(d.get("timestep")), Path(path).parent / d.get("file"))
              for d in root.iter("DataSet")]
+    missing = [s[1].name for s in snaps if not s[1].exists()]
+    if missing:
+        log.warning("%s: %d of the %d snapshots it lists are missing (%s); left out", path,
+                    len(missing), len(snaps), ", ".join(missing[:3]))
     return sorted((s for s in snaps if s[1].exists()), key=lambda s: s[0])
 
 
@@ -83,11 +87,18 @@ class Snapshot:
 
 
 def read_snapshot(path: Path, t: float) -> Snapshot:
-    """A ``.vtu`` snapshot written by :class:`foamfe.output.RunWriter`."""
+    """A ``.vtu`` snapshot written by :class:`foamfe.output.RunWriter`; a damaged one is
+    invalid input (:class:`foamfe.case.CaseError` naming it)."""
     import meshio
 
-    m = meshio.read(path)
-    cells = m.cells_dict["triangle6"].astype(np.int64)
+    from foamfe.case import CaseError
+
+    try:
+        m = meshio.read(path)
+        cells = m.cells_dict["triangle6"].astype(np.int64)
+    except (Exception, SystemExit) as err:   # meshio exits on some damaged files
+        raise CaseError(path, "DIR", f"unreadable field snapshot ({type(err).__name__}: "
+                        f"{err})", "the files a run writes: re-run the method") from None
     data = {k: np.asarray(v, dtype=float) for k, v in m.point_data.items()}
     if "u" in data:
         data["u"] = data["u"][:, :2]
@@ -141,6 +152,8 @@ def load_runs(out: Path) -> dict[str, MethodRun]:
                 r.curve = read_curve(path)
             if (path := d / "run.json").exists():
                 r.summary = json.loads(path.read_text())
+                if not isinstance(r.summary, dict):
+                    raise ValueError(f"a JSON {type(r.summary).__name__}, not a run's summary")
             r.snapshots = read_pvd(path := d / "fields.pvd")
         except (OSError, ValueError, ET.ParseError) as err:
             raise CaseError(path, "DIR", f"unreadable results file ({type(err).__name__}: "

@@ -551,7 +551,8 @@ def plot_run(out: Path, fields: tuple[str, ...] = PLOT_FIELDS) -> list[Path]:
     """All figures of the run directory ``out``, then metrics.json and the report.
 
     Each figure is independent: one that fails is logged (warning) and skipped, so a
-    finished run is never lost to a plotting problem. ``fields`` selects the
+    finished run is never lost to a plotting problem; a damaged results file is invalid
+    input (:class:`foamfe.case.CaseError`, raised). ``fields`` selects the
     deformed-shape figures (default: :data:`PLOT_FIELDS`). Returns the paths written.
     """
     out = Path(out)
@@ -564,9 +565,13 @@ def plot_run(out: Path, fields: tuple[str, ...] = PLOT_FIELDS) -> list[Path]:
             ("deformed shapes", lambda: plot_deformed(out, runs, case, fields)),
             ("revolved view", lambda: plot_revolved(out, runs)),
             ("contact pressure", lambda: plot_contact_pressure(out, runs, case))]
+    from foamfe.case import CaseError
+
     for what, job in jobs:
         try:
             res = job()
+        except CaseError:      # a damaged results file: invalid input, not a figure problem
+            raise
         except Exception as e:
             log.warning("%s figure failed: %s: %s", what, type(e).__name__, e)
             log.debug("traceback", exc_info=True)

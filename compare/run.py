@@ -395,8 +395,11 @@ def run_case(case, methods=METHODS, out: Path | None = None, quiet: bool = False
         if summaries[method]["status"] == "interrupted":
             return 1
     from compare.plots import plot_run
+    from foamfe.case import CaseError
     try:
         plot_run(out)
+    except CaseError as err:   # the runs' own results are complete; say what went wrong
+        log.warning("figures and report skipped: %s", err)
     except KeyboardInterrupt:
         log.warning("interrupted while drawing the figures; the results are complete, and "
                     "`python -m compare plot %s` draws them", out)

@@ -249,8 +249,12 @@ def run_task(case_text: str, overrides: list[str], method: str, run_dir: str,
         return {**row, "status": "failed", "reason": f"{type(e).__name__}: {e}"}
     error_file.unlink(missing_ok=True)
     # run.json is absent when set-up was interrupted (run_method writes nothing then)
-    return read_run(run_dir, method) or {**base, **{k: v for k, v in summary.items()
-                                                     if k in COLUMNS}}
+    row = read_run(run_dir, method) or {**base, **{k: v for k, v in summary.items()
+                                                    if k in COLUMNS}}
+    if row.get("status") == "interrupted":   # not --restart: a sweep runs it again
+        row["reason"] = (f"{row.get('reason', '').split(';')[0]}; running the sweep again "
+                         "runs it again from its start")
+    return row
 
 
 # ---------------------------------------------------------------- sweep.csv and figure
@@ -505,7 +509,11 @@ def run_sweep(case_path: str | Path, vary: dict[str, list[str]],
                 pending.append((combo, method))
     for name, e in rejected:
         log.warning("sweep: %s rejected: %s", name, e)
-    out.mkdir(parents=True, exist_ok=True)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as err:
+        raise CaseError("<command line>", "--out", f"cannot create {str(out)!r} "
+                        f"({err.strerror or err})", "a directory this user may write") from None
     for (name, _), row in rows.items():
         row.update(dict(next(c for c in combos if c.name == name).values))
     skipped = sum(r.get("status") == FINISHED for r in rows.values())
@@ -536,7 +544,8 @@ def run_sweep(case_path: str | Path, vary: dict[str, list[str]],
                                        lambda combo: out / combo.name)
         if interrupted:
             log.warning("sweep interrupted: %d of %d runs recorded in %s; run the same sweep "
-                        "again to resume", progress.done, len(pending), csv_path)
+                        "again to run the others (from their start)", progress.done,
+                        len(pending), csv_path)
             raise KeyboardInterrupt
     result = ordered()
     not_finished = sum(r.get("status") != FINISHED for r in result)

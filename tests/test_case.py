@@ -159,13 +159,15 @@ def test_an_obstacle_travel_through_the_whole_body_is_rejected():
 
     plate = '[[obstacle]]\nkind = "plate"\npoint = [0, 52]\nnormal = [0, -1]\n'  # 2 mm gap
     assert through(plate, "[0, -52]") and not through(plate, "[0, -51.5]")
-    assert not through(plate, "[-100, -1]")     # sliding along the plate
-    assert not through(plate, "[0, 100]")       # moving away
+    assert not through(plate, "[-100, -3]")     # sliding along the plate
+    # an obstacle that never reaches the body applies no load (the only "load" here)
+    for d in ("[0, 100]", "[-100, -1]"):        # moving away; sliding 1 mm short of it
+        assert error_of(base + plate + f"displacement = {d}\n").field == "boundary"
     sphere = '[[obstacle]]\nkind = "sphere"\ncenter = [0, 61]\nradius = 10\n'  # 1 mm gap
     assert through(sphere, "[0, -51]") and not through(sphere, "[0, -50.5]")
-    assert not through(sphere, "[0, 100]")
+    assert error_of(base + sphere + "displacement = [0, 100]\n").field == "boundary"
     below = '[[obstacle]]\nkind = "sphere"\ncenter = [0, -10]\nradius = 10\n'
-    assert through(below, "[0, 50]") and not through(below, "[0, -100]")
+    assert through(below, "[0, 50]") and not through(below, "[0, 49]")
     punch = '[[obstacle]]\nkind = "punch"\ntip = [0, 50]\nradius = 5\n'
     assert through(punch, "[0, -50]") and not through(punch, "[0, -49]")
 
@@ -425,7 +427,7 @@ def test_round_trip_property(description, nu, growth, friction, steps, slope, nz
            "material": {"nu": nu},
            "boundary": [{"where": "bottom", "uz": 0.0}],
            "obstacle": [{"kind": "plate", "point": [0.0, 50.0 + 25.0], "normal": list(normal),
-                         "friction": friction, "displacement": [0.0, -10.0]}],
+                         "friction": friction, "displacement": [0.0, -30.0]}],  # reaches
            "loading": {"growth": growth, "steps": steps, "min_step": 1e-7},
            "contact": {"penalty_normal": penalty}}
     c = parse_case(raw)

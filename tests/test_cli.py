@@ -60,7 +60,8 @@ def test_run_passes_case_methods_out_quiet_restart(monkeypatch, tmp_path):
     (tmp_path / "prev" / "case.toml").write_text("")   # what makes it a run's directory
     assert cli.main(["run", str(UNIAXIAL), "--quiet", "--restart", "prev"]) == 0
     (case,), kw = calls[-1]
-    assert kw["methods"] == ["fem", "efg"] and kw["out"] == Path("results/uniaxial_compression")
+    assert kw["methods"] == ["fem", "efg"] and kw["out"] is None   # resumes in prev/
+    assert not (tmp_path / "results").exists()
     assert kw["quiet"] is True and kw["restart"] == Path("prev")
     assert logging.getLogger().level == logging.WARNING
 
@@ -96,6 +97,13 @@ def test_invalid_inputs_exit_2_with_one_line(monkeypatch, capsys, tmp_path):
     assert cli.main(["material", str(UNIAXIAL), "--path", "uniaxial", "--strain", "-0.5",
                      "--steps", "0"]) == 2
     assert "--steps" in one_error_line(capsys)
+    (tmp_path / "afile").write_text("")
+    for cmd in (["run", str(UNIAXIAL)], ["sweep", str(UNIAXIAL), "--vary", "mesh.size=5"],
+                ["bench", "--quick"], ["stability"]):
+        assert cli.main([*cmd, "--out", str(tmp_path / "afile")]) == 2, cmd
+        assert "is a file" in one_error_line(capsys)
+    assert cli.main(["run", str(UNIAXIAL), "--out", "/proc/no/such"]) == 2
+    assert "cannot create" in one_error_line(capsys)
     assert calls == []
 
 

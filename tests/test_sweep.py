@@ -87,7 +87,9 @@ def test_local_pool_limits_numeric_threads_and_task_count():
     with open_executor(workers=4, tasks=2) as ex:
         assert ex.kind == "process" and ex.workers == 2
         got = [f.result(timeout=120) for f in [ex.submit(_thread_settings) for _ in range(2)]]
-    assert got == [("1", "1", "1")] * 2
+    assert got == [("1",) * len(THREAD_VARIABLES)] * 2
+    assert "NUMBA_NUM_THREADS" in THREAD_VARIABLES   # two workers, two numba threads each:
+    # on two cores that made each run six times slower
     with pytest.raises(ValueError):
         open_executor(workers=0)
 
@@ -299,7 +301,8 @@ def test_scheduler_without_dask_or_server_is_an_executor_error(monkeypatch):
 
 def test_ctrl_c_stops_the_sweep_and_a_rerun_resumes_it(tmp_path, caplog):
     """A real SIGINT to the whole process group (as Ctrl-C on a terminal) once the
-    fast run has finished: exit 130, the slow run recorded as interrupted; running
+    fast run has finished: exit 1 (stopped early, as an interrupted run), the slow run
+    recorded as interrupted; running
     the same sweep again runs only that one."""
     import signal
     import subprocess
@@ -320,7 +323,7 @@ def test_ctrl_c_stops_the_sweep_and_a_rerun_resumes_it(tmp_path, caplog):
         time.sleep(0.05)
     os.killpg(proc.pid, signal.SIGINT)
     err = proc.communicate(timeout=120)[1]
-    assert proc.returncode == 130, err
+    assert proc.returncode == 1, err
     table = {r["mesh.size"]: r for r in read_csv(out / "sweep.csv")}
     assert table["10"]["status"] == "finished"
     assert table["0.625"]["status"] == "interrupted" and "SIGINT" in table["0.625"]["reason"], err

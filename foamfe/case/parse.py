@@ -140,12 +140,12 @@ def parse_case(text_or_dict: str | dict, source: str = "<string>", *,
     if not boundary and not obstacle:
         raise ctx.fail("boundary", "the case has neither [[boundary]] nor [[obstacle]] "
                        "entries", "at least one boundary condition or obstacle")
-    if not any(any(o.displacement) for o in obstacle) and not any(
+    if not any(any(o.displacement) and _touches(o, geometry) for o in obstacle) and not any(
             b.ur or b.uz or b.pressure for b in boundary):
         raise ctx.fail("boundary", "the case applies no load (every prescribed "
-                       "displacement and pressure is zero, and no obstacle moves)",
-                       "a non-zero ur, uz or pressure, or an obstacle with a non-zero "
-                       "displacement")
+                       "displacement and pressure is zero, and no obstacle reaches the "
+                       "body)", "a non-zero ur, uz or pressure, or an obstacle that moves "
+                       "onto the body")
     loading = m.Loading(**read_table(ctx, raw.get("loading", {}), "loading", m.LOADING_KEYS))
     if loading.max_steps < loading.steps:
         raise ctx.fail("loading.max_steps", f"{loading.max_steps} < steps = {loading.steps}",
@@ -360,36 +360,41 @@ def _check_obstacle(ctx: Context, where: str, o: m.Obstacle, g: m.Geometry) -> N
         if any(a == b for a, b in zip(pts, pts[1:])):
             raise ctx.fail(f"{where}.points", "two consecutive points coincide",
                            "distinct consecutive points")
-    through = _travel_through(o, g, corners)
-    if through is not None and through[0] >= through[1] - _TOL * scale:
-        raise ctx.fail(f"{where}.displacement", f"a travel of {through[0]:.4g} mm towards "
-                       f"the body, whose far side is {through[1]:.4g} mm from the "
+    approach = _approach(o, g)
+    if approach is not None and approach[0] > 0 and approach[0] >= approach[2] - _TOL * scale:
+        raise ctx.fail(f"{where}.displacement", f"a travel of {approach[0]:.4g} mm towards "
+                       f"the body, whose far side is {approach[2]:.4g} mm from the "
                        f"{o.kind}'s leading point: it would pass through all of it",
                        "an obstacle that stops inside the body (J -> 0 everywhere long "
                        "before the far side)")
 
 
-def _travel_through(o: m.Obstacle, g: m.Geometry, corners) -> tuple[float, float] | None:
-    """(travel towards the body, the travel at which the obstacle's leading point would
-    reach the body's far side) of a plate (along its normal, which points at the body),
-    or a sphere or punch (along the axis); None when it moves away or along, for a
-    polyline, and for an axial obstacle narrower than a tube's hole."""
+def _approach(o: m.Obstacle, g: m.Geometry) -> tuple[float, float, float] | None:
+    """(travel towards the body, the travel at which the obstacle's leading point first
+    touches it, the travel at which that point would reach the body's far side) of a
+    plate (along its normal, which points at the body) or a sphere or punch (along the
+    axis; travel < 0: moving away); None for a polyline and for an axial obstacle
+    narrower than a tube's hole, whose approach is not a straight measure."""
+    H = g.height
     if o.kind == "plate":
         (pr, pz), (nr, nz) = o.point, o.normal
-        travel = o.displacement[0] * nr + o.displacement[1] * nz
-        return (travel, max(cr * nr + cz * nz for cr, cz in corners) - (pr * nr + pz * nz)) \
-            if travel > 0 else None
+        depth = [cr * nr + cz * nz - (pr * nr + pz * nz) for cr, cz in g.outline()]
+        return o.displacement[0] * nr + o.displacement[1] * nz, min(depth), max(depth)
     if o.kind not in ("sphere", "punch") or o.radius <= (g.inner_radius or 0.0):
         return None
     dz = o.displacement[1]
     if o.kind == "punch":        # it sits above the top face and pushes down
-        return (-dz, o.tip[1]) if dz < 0 else None
+        return -dz, o.tip[1] - H, o.tip[1]
     zc = o.center[1]
-    if dz < 0 and zc > 0.5 * g.height:   # from above, its lowest point to Z = 0
-        return -dz, zc - o.radius
-    if dz > 0 and zc < 0.5 * g.height:   # from below, its highest point to Z = H
-        return dz, g.height - (zc + o.radius)
-    return None
+    if zc > 0.5 * H:             # from above: its lowest point towards Z = 0
+        return -dz, zc - o.radius - H, zc - o.radius
+    return dz, -(zc + o.radius), H - (zc + o.radius)    # from below, towards Z = H
+
+
+def _touches(o: m.Obstacle, g: m.Geometry) -> bool:
+    """Whether the obstacle's travel reaches the body (True where that is unknown)."""
+    approach = _approach(o, g)
+    return approach is None or approach[0] > approach[1]
 
 
 def _outside_distance(x: tuple[float, float], poly: tuple) -> float:
