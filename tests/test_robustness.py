@@ -331,6 +331,10 @@ def test_results_directories_are_checked_before_use(tmp_path, capsys):
     code, err = run("--restart", str(out), "--method", "efg", "--set", "material.sigma_c0=0.06",
                     "--set", "efg.support_factor=2.0")
     assert code == 2 and "checkpoint.npz" in err and "Traceback" not in err, err
+    vtu = sorted((out / "efg" / "fields").glob("*.vtu"))[-1]
+    vtu.write_bytes(vtu.read_bytes()[:200])   # meshio calls sys.exit on this one
+    code, err = cli.main(["plot", str(out)]), capsys.readouterr().err
+    assert code == 2 and vtu.name in err and "Traceback" not in err, err
     (out / "fem" / "run.json").write_text('{"method": "fem", "sta')   # torn
     code, err = cli.main(["plot", str(out)]), capsys.readouterr().err
     assert code == 2 and err.count("\n") == 1 and "fem/run.json" in err, err

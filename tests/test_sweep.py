@@ -255,7 +255,7 @@ def test_cli_sweep_arguments_and_exit_codes(monkeypatch, tmp_path, capsys):
     assert calls[-1][2]["methods"] == ["fem", "efg"] and calls[-1][2]["workers"] is None
     n = len(calls)
     capsys.readouterr()
-    for bad in (["--workers", "0"], ["--vary", "mesh.size"]):
+    for bad in (["--workers", "0"], ["--vary", "mesh.size"], ["--set", "mesh.size=2"]):
         assert cli.main(["sweep", str(HOMOGENEOUS), "--vary", "mesh.size=5", *bad]) == 2
         err = capsys.readouterr().err.splitlines()
         assert len(err) == 1 and err[0].startswith("error: "), err
