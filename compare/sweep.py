@@ -225,15 +225,25 @@ def run_task(case_text: str, overrides: list[str], method: str, run_dir: str,
     run_dir = Path(run_dir)
     base = {"method": method, "run": run_dir.name}
     error_file = run_dir / method / "error.txt"
+    # an interrupted run of this very case resumes from its checkpoint
+    prior = read_run(run_dir, method)
+    resumable = (prior is not None and prior.get("status") == "interrupted"
+                 and (run_dir / method / "checkpoint.npz").exists())
     # an old result is void from here on, even if this run never gets to replace it
     (run_dir / method / "run.json").unlink(missing_ok=True)
     try:
         case = case_from_text(case_text, overrides, source)
-        write_case_toml(run_dir, case_to_toml(case))
+        text = case_to_toml(case)
+        try:
+            resumable = resumable and (run_dir / "case.toml").read_text(encoding="utf-8") == text
+        except OSError:
+            resumable = False
+        write_case_toml(run_dir, text)
         mesh = build_mesh(case)
         from compare.run import run_method
 
-        summary = run_method(case, method, mesh, run_dir, quiet=True)
+        summary = run_method(case, method, mesh, run_dir, quiet=True,
+                             restart=run_dir if resumable else None)
     except CaseError as e:
         return {**base, "status": "rejected", "reason": str(e)}
     except KeyboardInterrupt:  # before or after the solver loop (run_method handles its own)
@@ -251,9 +261,9 @@ def run_task(case_text: str, overrides: list[str], method: str, run_dir: str,
     # run.json is absent when set-up was interrupted (run_method writes nothing then)
     row = read_run(run_dir, method) or {**base, **{k: v for k, v in summary.items()
                                                     if k in COLUMNS}}
-    if row.get("status") == "interrupted":   # not --restart: a sweep runs it again
+    if row.get("status") == "interrupted":   # the sweep, not --restart, resumes it
         row["reason"] = (f"{row.get('reason', '').split(';')[0]}; running the sweep again "
-                         "runs it again from its start")
+                         "resumes it from its last converged step")
     return row
 
 
@@ -544,8 +554,8 @@ def run_sweep(case_path: str | Path, vary: dict[str, list[str]],
                                        lambda combo: out / combo.name)
         if interrupted:
             log.warning("sweep interrupted: %d of %d runs recorded in %s; run the same sweep "
-                        "again to run the others (from their start)", progress.done,
-                        len(pending), csv_path)
+                        "again to finish the others (interrupted runs resume from their "
+                        "checkpoints)", progress.done, len(pending), csv_path)
             raise KeyboardInterrupt
     result = ordered()
     not_finished = sum(r.get("status") != FINISHED for r in result)

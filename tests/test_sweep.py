@@ -394,3 +394,35 @@ def test_a_worker_interrupted_outside_its_run_loses_no_row(tmp_path):
     assert rows[combos[0].name, "fem"]["steps"] == 3
     assert rows[combos[1].name, "fem"]["status"] == "interrupted"
     assert "CancelledError" in rows[combos[1].name, "fem"]["reason"]
+
+
+def test_an_interrupted_run_resumes_from_its_checkpoint(tmp_path, monkeypatch, caplog):
+    """A run interrupted mid-solve (here: SIGINT in its 4th commit) is resumed by the
+    next sweep from its last converged step, not run again from the start, and ends
+    where an uninterrupted run does."""
+    from foamfe.solver import Solver
+
+    from compare.sweep import run_task
+
+    text = HOMOGENEOUS.read_text()
+    overrides = ["loading.adaptive=false", "loading.steps=12", "output.checkpoint_every=1"]
+    whole = run_task(text, overrides, "fem", str(tmp_path / "whole"))
+    assert whole["status"] == "finished"
+    commit, calls = Solver._commit, {"n": 0}
+
+    def interrupted(self, *args, **kw):
+        calls["n"] += 1
+        if calls["n"] == 4:
+            raise KeyboardInterrupt
+        return commit(self, *args, **kw)
+
+    monkeypatch.setattr(Solver, "_commit", interrupted)
+    first = run_task(text, overrides, "fem", str(tmp_path / "run"))
+    assert first["status"] == "interrupted" and "resumes it" in first["reason"]
+    assert first["steps"] == 3
+    monkeypatch.setattr(Solver, "_commit", commit)
+    caplog.set_level(logging.INFO, logger="compare.run")
+    again = run_task(text, overrides, "fem", str(tmp_path / "run"))
+    assert again["status"] == "finished" and "FEM: restarting at step 3" in caplog.text
+    assert float(again["final_force"]) == pytest.approx(float(whole["final_force"]), rel=1e-10)
+    assert again["steps"] == whole["steps"]
