@@ -58,6 +58,10 @@ def configure_logging(quiet: bool = False) -> None:
     logging.getLogger("skfem").setLevel(logging.WARNING)  # its per-basis INFO lines
 
 
+#: the most increments of a material path (1e5 take about 20 s)
+MATERIAL_MAX_STEPS = 100_000
+
+
 def _input_error(field: str, message: str, allowed: str = ""):
     from foamfe.case import CaseError
 
@@ -179,8 +183,8 @@ def cmd_material(args) -> int:
     if not math.isfinite(args.strain) or args.strain == 0.0:
         raise _input_error("--strain", f"{args.strain!r}", "a finite nonzero number "
                            "(negative = compression for uniaxial and hydrostatic)")
-    if args.steps < 1:
-        raise _input_error("--steps", f"{args.steps}", "an integer >= 1")
+    if not 1 <= args.steps <= MATERIAL_MAX_STEPS:
+        raise _input_error("--steps", f"{args.steps}", f"an integer in 1 .. {MATERIAL_MAX_STEPS}")
     from compare.material_cmd import run_material
 
     try:

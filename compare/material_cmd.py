@@ -141,8 +141,8 @@ def run_material(case, path: str, strain: float, steps: int = 100,
                     "time scale, so the rate-independent model is driven",
                     case.material.relaxation_time)
     if case.material.substep_size > 0:
-        log.warning("material.substep_size = %g is not used here: the paths are "
-                    "proportional and take one return per step",
+        log.warning("material.substep_size = %g is not used here: each of the path's "
+                    "--steps increments takes one return (refine the path with --steps)",
                     case.material.substep_size)
     result = run_path(mat, path, float(strain), steps)
     csv = write_csv(out / "material.csv", result)

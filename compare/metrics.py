@@ -392,7 +392,8 @@ def method_metrics(run: MethodRun) -> dict:
     s = run.summary
     m = {k: s.get(k) for k in ("status", "reason", "steps", "newton_iterations", "wall_time",
                                "dofs", "cells", "points", "lost_ellipticity_points",
-                               "factorizations", "time_split")}
+                               "factorizations", "krylov_solves", "krylov_iterations",
+                               "time_split", "linear_solver", "kernels", "kernels_compiled")}
     if run.has_curve:
         f, d = run.curve["force"], run.curve["displacement"]
         k = int(np.argmax(np.abs(f)))

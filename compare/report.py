@@ -58,17 +58,25 @@ def _time_rows(runs: list[dict]) -> list[list[str]]:
 
 
 def software_versions() -> dict[str, str]:
-    """Versions of python, numpy, scipy, scikit-fem, meshio, matplotlib and foamfe."""
-    import importlib
+    """Versions of python, numpy, scipy, scikit-fem, meshio, matplotlib, numba,
+    pypardiso and foamfe (with its git commit when it runs from a checkout)."""
+    import importlib.metadata
+    import subprocess
 
     out = {"python": platform.python_version()}
-    for label, mod in (("numpy", "numpy"), ("scipy", "scipy"), ("scikit-fem", "skfem"),
-                       ("meshio", "meshio"), ("matplotlib", "matplotlib"),
-                       ("foamfe", "foamfe")):
+    for label in ("numpy", "scipy", "scikit-fem", "meshio", "matplotlib", "numba",
+                  "pypardiso", "foamfe"):
         try:
-            out[label] = str(getattr(importlib.import_module(mod), "__version__", "?"))
-        except Exception:  # a missing optional package is reported, not fatal
+            out[label] = importlib.metadata.version(label)
+        except importlib.metadata.PackageNotFoundError:  # optional ones are reported
             out[label] = "not installed"
+    try:
+        commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True,
+                                text=True, timeout=5, cwd=Path(__file__).resolve().parent)
+        if commit.returncode == 0 and commit.stdout.strip():
+            out["foamfe"] += f" (commit {commit.stdout.strip()})"
+    except (OSError, subprocess.SubprocessError):
+        pass
     return out
 
 
@@ -154,7 +162,20 @@ def report_blocks(out: Path, metrics: dict, case_data: dict | None) -> list[tupl
     order = list(methods)
     rows = [[label] + [fmt(methods[m].get(k)) for m in order] for k, label in keys]
     rows += _time_rows([methods[m] for m in order])
+    extra = [("krylov_solves", "Krylov solves"), ("krylov_iterations", "Krylov iterations"),
+             ("viscous_max", "viscous / internal force, max"),
+             ("viscous_work_fraction", "viscous work / external work")]
+    rows += [[label] + [fmt(methods[m].get(k)) for m in order] for k, label in extra
+             if any(methods[m].get(k) for m in order)]
+    rows += [[label] + [fmt(methods[m].get(k)) for m in order]
+             for k, label in (("linear_solver", "linear solver"), ("kernels", "kernels"))]
     b.append(("table", ["quantity"] + [m.upper() for m in order], rows))
+    compiled = [m.upper() for m in order if methods[m].get("kernels_compiled")]
+    if compiled:
+        b.append(("p", f"{' and '.join(compiled)} compiled numba kernels in this run (the "
+                       "first run after an install, or after a kernel's source changed): "
+                       "their times include the compilation, mostly in set-up and "
+                       "output. Run again for the solver's own times."))
 
     cmp = metrics.get("comparison")
     if cmp:

@@ -169,9 +169,11 @@ def run_method(case, method: str, mesh, out: Path, quiet: bool = False,
     The checkpoint written on a stop or an interruption is the state of the last
     converged step, i.e. of the last row of ``curve.csv``.
     """
+    from foamfe.kernels import compiled_in_this_process, compiled_module
     from foamfe.output import RunWriter
 
     t0 = time.perf_counter()
+    compiled0 = compiled_in_this_process()
     with SignalGuard() as guard:
         try:
             solver = build_solver(case, method, mesh)
@@ -197,7 +199,9 @@ def run_method(case, method: str, mesh, out: Path, quiet: bool = False,
             summary = {"method": method, "status": "running", "reason": "",
                        "steps": solver.step, "newton_iterations": solver.total_iterations,
                        "wall_time": wall0, "dofs": disc.ndofs, "cells": len(mesh.cells),
-                       "points": disc.volume.size}
+                       "points": disc.volume.size, "linear_solver": solver.linear.kind,
+                       "kernels": "numba" if compiled_module("foamfe.assembly_kernel")
+                       is not None else "numpy"}
             t_out = time.perf_counter()
             writer.write_summary(summary)
             if data is None:
@@ -256,7 +260,8 @@ def run_method(case, method: str, mesh, out: Path, quiet: bool = False,
             wall = wall0 + time.perf_counter() - t0
             summary.update(status=status, reason=reason, wall_time=wall,
                            **solver.linear.stats,
-                           time_split=time_split(solver, setup, output, wall))
+                           time_split=time_split(solver, setup, output, wall),
+                           kernels_compiled=compiled_in_this_process() - compiled0)
             if status != "finished":   # the state to resume from, before anything else
                 writer.save_checkpoint({**committed, "wall_time": summary["wall_time"]})
             at_last_row = float(committed["t"]) == solver.t  # not after a failed write

@@ -33,3 +33,21 @@ def _imported(name: str) -> ModuleType | None:
     except ImportError as err:  # e.g. a numba built for another numpy
         log.warning("compiled kernels unavailable, using numpy (%s: %s)", name, err)
         return None
+
+
+def compiled_in_this_process() -> int:
+    """How many kernel signatures this process has compiled instead of loading from
+    numba's cache: the first run after an install (or a change of a kernel's source)
+    pays seconds for each, which then sit in its timings."""
+    import sys
+
+    count = 0
+    for name, module in list(sys.modules.items()):
+        if not name.startswith(("foamfe.", "efg.")) or not name.endswith("kernel"):
+            continue
+        for obj in vars(module).values():
+            stats = getattr(obj, "stats", None)
+            misses = getattr(stats, "cache_misses", None)
+            if misses is not None:
+                count += sum(misses.values())
+    return count

@@ -379,3 +379,27 @@ def test_report_flags_a_regularized_model():
     assert len(phrases) == 2 and "η = 0.0001" in phrases[0] and "ζ = 0.05" in phrases[1]
     blocks = report_blocks(Path("."), {"case": "x", "methods": {}}, data)
     assert any(b[0] == "p" and b[1].startswith("**Regularized model**") for b in blocks)
+
+
+def test_report_says_what_ran_and_when_it_compiled(tmp_path, case, disc):
+    """The report names the linear solver, the kernels, the Krylov counts where there
+    were any, and says when a method's times include compiling numba kernels."""
+    import json
+
+    from compare.report import write_report
+
+    write_case_toml(tmp_path, case_to_toml(case))
+    write_method(tmp_path, case, disc, "fem", TIMES)
+    write_method(tmp_path, case, disc, "efg", TIMES, F_FACTOR, U_FACTOR, Q_FACTOR)
+    extra = {"fem": dict(linear_solver="pardiso", kernels="numba", kernels_compiled=27,
+                         krylov_solves=17, krylov_iterations=42),
+             "efg": dict(linear_solver="superlu", kernels="numpy", kernels_compiled=0)}
+    for method, more in extra.items():
+        path = tmp_path / method / "run.json"
+        path.write_text(json.dumps({**json.loads(path.read_text()), **more}))
+    text = (tmp_path / "report.md").read_text() if write_report(tmp_path) else ""
+    assert "| linear solver | pardiso | superlu |" in text
+    assert "| kernels | numba | numpy |" in text
+    assert "| Krylov solves | 17 | – |" in text
+    assert "FEM compiled numba kernels in this run" in text and "EFG compiled" not in text
+    assert "numba" in text.split("## Software")[1]
