@@ -382,7 +382,7 @@ class Solver:
                     return kept[0], kept[1], kept[2], it, residuals
                 text, where = self._largest_residual(R)
                 raise StepFailed(f"Newton stagnated at |R|/ref = {residuals[-1]:.3g} "
-                                 f"(best {best:.3g}, tol {s.tol:g}) after {it} iterations; "
+                                 f"(best {kept[3]:.3g}, tol {s.tol:g}) after {it} iterations; "
                                  f"{text}", where)
             # modified Newton: reuse the last factorization while it still halves |R|
             reuse = it % s.tangent_every != 0 and not refresh
