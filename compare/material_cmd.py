@@ -144,7 +144,15 @@ def run_material(case, path: str, strain: float, steps: int = 100,
         log.warning("material.substep_size = %g is not used here: each of the path's "
                     "--steps increments takes one return (refine the path with --steps)",
                     case.material.substep_size)
-    result = run_path(mat, path, float(strain), steps)
+    try:
+        result = run_path(mat, path, float(strain), steps)
+    except RuntimeError as err:   # keep the increments that converged
+        partial = getattr(err, "partial", None)
+        if partial is not None and len(partial["strain"]) > 1:
+            csv = write_csv(out / "material.csv", partial)
+            log.warning("wrote %s (%d rows, up to the failed increment)", csv,
+                        len(partial["strain"]))
+        raise
     csv = write_csv(out / "material.csv", result)
     log.info("wrote %s (%d rows)", csv, len(result["strain"]))
     analytic_stress = semi_analytic(path, params, hard, result["strain"])

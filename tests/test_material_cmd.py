@@ -112,3 +112,19 @@ def test_hydrostatic_and_elastic_shear(tmp_path):
     # small simple shear of the elastic Hencky solid: tau_rz ~ G gamma
     assert d["stress"][-1] == pytest.approx(G * 0.01, rel=1e-3)
     assert np.all(d["eps_v_p"] == 0.0)
+
+
+def test_a_failed_path_keeps_the_increments_that_converged(tmp_path):
+    """Uniaxial stress to ln 50: the lateral equilibrium fails near full density; the
+    command exits 1 (stopped early) and material.csv holds the converged increments."""
+    import csv
+
+    out = tmp_path / "m"
+    assert cli.main(["material", str(UNIAXIAL), "--path", "uniaxial", "--strain", "-50",
+                     "--out", str(out), "--quiet"]) == 1
+    with open(out / "material.csv", newline="") as f:
+        rows = list(csv.DictReader(f))
+    assert 2 <= len(rows) < 101
+    strain = [float(r["strain"]) for r in rows]
+    assert strain[0] == 0.0 and all(b < a for a, b in zip(strain, strain[1:]))
+    assert all(np.isfinite(float(r["stress"])) for r in rows)

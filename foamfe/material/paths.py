@@ -97,7 +97,8 @@ def run_path(mat, path: str, strain: float, steps: int = 100, tol: float = 1e-13
     Raises
     ------
     ValueError for an unknown path or steps < 1; RuntimeError naming the increment when
-    a point fails or the lateral equilibrium does not converge.
+    a point fails or the lateral equilibrium does not converge, with the rows of the
+    increments that converged as its ``partial`` attribute.
     """
     if path not in PATHS:
         raise ValueError(f"run_path: path must be one of {PATHS}, got {path!r}")
@@ -110,35 +111,39 @@ def run_path(mat, path: str, strain: float, steps: int = 100, tol: float = 1e-13
     lam_r = 1.0
     lam_r_hist = np.ones(steps + 1)
     prev_lr = 1.0
-    for k in range(1, steps + 1):
-        x = strain * k / steps
-        if path == "uniaxial":
-            dx = strain / steps
-            elastic = lam_r * float(np.exp(-mat.params.nu * dx))  # elastic lateral contraction
-            isochoric = lam_r * float(np.exp(-0.5 * dx))
-            guesses = ((lam_r * lam_r / prev_lr, elastic, isochoric, lam_r) if k > 1
-                       else (elastic, isochoric, lam_r))
-            upd, lr = _uniaxial_increment(mat, float(np.exp(x)), guesses, state, k, tol)
-            prev_lr, lam_r = lam_r, lr
-            lam_r_hist[k] = lr
-            stress = upd.state.tau[0, 2]
-        elif path == "hydrostatic":
-            lam = float(np.exp(x))
-            upd = mat.update(np.array([[lam, 0.0, 0.0, lam, lam]]), state, tangent=False)
-            _check(upd, k, f"ln lam = {x:.6g}")
-            t = upd.state.tau[0]
-            stress = (t[0] + t[2] + t[3]) / 3.0
-        else:
-            upd = mat.update(np.array([[1.0, x, 0.0, 1.0, 1.0]]), state, tangent=False)
-            _check(upd, k, f"gamma = {x:.6g}")
-            stress = upd.state.tau[0, 1]
-        state = upd.state  # commit only after the increment converged
-        rows["strain"][k] = x
-        rows["stress"][k] = stress
-        rows["p"][k] = state.p[0]
-        rows["q"][k] = state.q[0]
-        rows["eps_v_p"][k] = state.eps_v_p[0]
-        rows["rho_rel"][k] = state.rho_rel[0]
+    try:
+        for k in range(1, steps + 1):
+            x = strain * k / steps
+            if path == "uniaxial":
+                dx = strain / steps
+                elastic = lam_r * float(np.exp(-mat.params.nu * dx))  # elastic lateral contraction
+                isochoric = lam_r * float(np.exp(-0.5 * dx))
+                guesses = ((lam_r * lam_r / prev_lr, elastic, isochoric, lam_r) if k > 1
+                           else (elastic, isochoric, lam_r))
+                upd, lr = _uniaxial_increment(mat, float(np.exp(x)), guesses, state, k, tol)
+                prev_lr, lam_r = lam_r, lr
+                lam_r_hist[k] = lr
+                stress = upd.state.tau[0, 2]
+            elif path == "hydrostatic":
+                lam = float(np.exp(x))
+                upd = mat.update(np.array([[lam, 0.0, 0.0, lam, lam]]), state, tangent=False)
+                _check(upd, k, f"ln lam = {x:.6g}")
+                t = upd.state.tau[0]
+                stress = (t[0] + t[2] + t[3]) / 3.0
+            else:
+                upd = mat.update(np.array([[1.0, x, 0.0, 1.0, 1.0]]), state, tangent=False)
+                _check(upd, k, f"gamma = {x:.6g}")
+                stress = upd.state.tau[0, 1]
+            state = upd.state  # commit only after the increment converged
+            rows["strain"][k] = x
+            rows["stress"][k] = stress
+            rows["p"][k] = state.p[0]
+            rows["q"][k] = state.q[0]
+            rows["eps_v_p"][k] = state.eps_v_p[0]
+            rows["rho_rel"][k] = state.rho_rel[0]
+    except RuntimeError as err:   # the increments that converged go with the error
+        err.partial = {key: v[:k] for key, v in rows.items()}
+        raise
     if path == "uniaxial":
         rows["lam_r"] = lam_r_hist
     log.debug("run_path %s to %g in %d steps: final stress %.6g MPa", path, strain, steps,
