@@ -144,7 +144,9 @@ def cmd_plot(args) -> int:
     out = Path(args.dir)
     if not out.is_dir():
         raise _input_error("DIR", f"{str(out)!r} is not a directory", "a results directory")
-    if not any((out / m / f).exists() for m in ("fem", "efg") for f in ("run.json", "curve.csv")):
+    from compare.metrics import METHODS, has_results
+
+    if not any(has_results(out / m) for m in METHODS):
         raise _input_error("DIR", f"{str(out)!r} holds no results (no fem/ or efg/ with "
                            "run.json or curve.csv)", "the results directory of a run")
     from compare.plots import plot_run

@@ -132,6 +132,11 @@ class MethodRun:
         return read_snapshot(path, t)
 
 
+def has_results(method_dir: Path) -> bool:
+    """Whether ``DIR/<method>/`` holds a run's results (a run.json or a curve.csv)."""
+    return (Path(method_dir) / "run.json").exists() or (Path(method_dir) / "curve.csv").exists()
+
+
 def load_runs(out: Path) -> dict[str, MethodRun]:
     """The methods present in ``out`` (a subdirectory with curve.csv or run.json).
 
@@ -143,7 +148,7 @@ def load_runs(out: Path) -> dict[str, MethodRun]:
     runs = {}
     for m in METHODS:
         d = Path(out) / m
-        if not ((d / "curve.csv").exists() or (d / "run.json").exists()):
+        if not has_results(d):
             continue
         r = MethodRun(m, d)
         path = d

@@ -22,7 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
-from compare.metrics import METHODS
+from compare.metrics import METHODS, has_results
 from foamfe.compat import tomllib
 
 log = logging.getLogger(__name__)
@@ -348,7 +348,7 @@ def _drop_results_of_another_case(out: Path, text: str) -> None:
     new = tomllib.loads(text)
     for method in METHODS:
         d = Path(out) / method
-        if not ((d / "run.json").exists() or (d / "curve.csv").exists()):
+        if not has_results(d):
             continue
         ignored = {"case", "output"} | ({"efg"} if method == "fem" else set())
         if old is not None and not _changed_sections(old, new, ignored):
