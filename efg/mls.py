@@ -47,7 +47,7 @@ def monomials(xi: np.ndarray, eta: np.ndarray, degree: int) -> np.ndarray:
     """Monomials :math:`\\xi^a \\eta^b`, a + b ≤ degree, stacked on a new FIRST axis.
 
     Built by the recurrence :math:`\\xi^a\\eta^b = \\xi \\cdot \\xi^{a-1}\\eta^b`
-    (b = 0: :math:`\\eta \\cdot \\eta^{b-1}`), one product per monomial, in the order
+    (a = 0: :math:`\\eta^b = \\eta \\cdot \\eta^{b-1}`), one product per monomial, in the order
     of :func:`exponents`; the component-first layout keeps every row contiguous.
     """
     e = exponents(degree)

@@ -87,7 +87,9 @@ class ContactResponse:
     history : trial friction history; commit it only after a converged step.
     reaction : (2,) total force on the obstacle ``-sum f w`` (N, over 2 pi), or None.
     load : force on the body along ``obs.direction`` ``(sum f w) . d`` (N), positive
-        when the obstacle pushes on the body along its motion; None without weights.
+        when the obstacle pushes on the body along its motion; for an obstacle that
+        does not move (``direction`` None) the magnitude of the resultant; None
+        without weights.
     """
 
     f: np.ndarray

@@ -59,7 +59,7 @@ def ellipticity(A: np.ndarray, angles: int = 36) -> np.ndarray:
     e = 1 for an isotropic elastic tangent (det Q independent of N), e ≤ 0 where the
     tangent has lost ellipticity. det Q (period π in θ) is sampled at ``angles``
     normals; the smallest sample is refined twice at the vertex of the parabola
-    through it and its neighbours at ±Δθ, then ±Δθ/4 (the maximum is the sampled one).
+    through it and its neighbours at ±Δθ, then ±Δθ/4 (the maximum is the sampled one, or |min| where that is larger).
 
     Parameters
     ----------
@@ -89,5 +89,5 @@ def ellipticity(A: np.ndarray, angles: int = 36) -> np.ndarray:
         theta = theta + np.clip(shift, -1.0, 1.0) * h
         low = np.minimum(low, value(theta))
         h /= 4
-    scale = np.abs(d).max(axis=1)
+    scale = np.maximum(np.abs(d).max(axis=1), -low)  # the refined minimum may exceed the samples
     return np.divide(low, scale, out=np.ones(len(d)), where=scale > 0)
