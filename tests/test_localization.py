@@ -82,9 +82,12 @@ def test_refined_minimum_of_random_tangents_against_a_fine_scan():
     A = rng.standard_normal((200, 5, 5))
     fine = brute_force_det(A, np.linspace(0, np.pi, 7201))
     coarse = brute_force_det(A, np.arange(36) * np.pi / 36)
-    exact = fine.min(axis=1) / np.abs(coarse).max(axis=1)
-    err = np.abs(ellipticity(A) - exact)
+    low = fine.min(axis=1)
+    exact = low / np.maximum(np.abs(coarse).max(axis=1), -low)
+    e = ellipticity(A)
+    err = np.abs(e - exact)
     assert np.median(err) < 1e-5 and err.max() < 1e-3, (np.median(err), err.max())
+    assert e.min() >= -1.0  # the documented range, where det Q < 0 almost everywhere
 
 
 def test_zero_tangent_is_reported_as_elliptic_not_nan():
