@@ -266,6 +266,8 @@ def analytic_force(case, displacement) -> np.ndarray | None:
         raise ValueError("analytic_force: displacement beyond the height of the cylinder")
     strain = np.log(lam_z)
     params = foam_parameters(case)
+    if case.material.model not in ("hencky", "crushable_foam"):
+        return None  # no semi-analytic curve of this model here
     if case.material.model == "hencky":
         lnJ = (1.0 - 2.0 * params.nu) * strain
         rho = np.minimum(params.rho_rel * np.exp(-lnJ), 1.0)

@@ -205,6 +205,17 @@ def test_material_ranges_and_k():
     assert parse_case(base + "nu_p = 0.5\nsigma_c0 = 0.12\n").material.k == pytest.approx(0.12 / 0.04047)
 
 
+def test_elastic_model_rejects_plastic_keys_and_ignores_yield_ones():
+    """model = 'hencky' is elastic: a relaxation time or substeps would be silently
+    ignored (and the report would claim a regularized model), so they are errors; the
+    foam's yield keys are ignored, so their ranges are not checked."""
+    base = MINIMAL + '[material]\nmodel = "hencky"\n'
+    for key in ("relaxation_time = 1e-3", "substep_size = 0.01"):
+        e = error_of(base + key + "\n")
+        assert e.field == "material." + key.split()[0] and "hencky" in e.message, key
+    assert parse_case(base + "sigma_c0 = 0.13\n").material.sigma_c0 == 0.13
+
+
 def test_geometry_kinds_and_edges():
     tube = MINIMAL.replace('kind = "cylinder"\nradius = 25', 'kind = "tube"\ninner_radius = 5\n'
                            'outer_radius = 25')
