@@ -76,7 +76,9 @@ class Term(Protocol):
 
     def augment(self, y: np.ndarray, t: float) -> bool: ...
 
-    def commit(self) -> None: ...
+    def commit(self, state: MaterialState | None = None) -> None:
+        """Accept the converged step (``state``: its material state, for terms whose
+        penalties follow the current stiffness)."""
 
     def rollback(self) -> None: ...
 
@@ -510,7 +512,7 @@ class Solver:
         self.tangent, self._ellipticity = upd.A, None
         self.f_int = f_int
         for term in self.problem.terms:
-            term.commit()
+            term.commit(self.state)
 
     def _adapt_stabilization(self, failures: int = 0, easy: bool = False) -> None:
         """Adaptive stabilization: full damping from the STABILIZE_AFTER-th failed attempt

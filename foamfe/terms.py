@@ -3,6 +3,8 @@ Lagrangian method (for non-interpolating approximations) and follower pressure."
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 
 from .assembly import PointOperator
@@ -19,8 +21,7 @@ def edge_lengths(mesh: Mesh6, name: str, n: int = 3) -> np.ndarray:
 
 def with_weight(points: PointSet, weight: np.ndarray) -> PointSet:
     """The same points with other integration weights."""
-    return PointSet(points.R, points.Z, weight, points.nodes, points.N, points.dN_dR,
-                    points.dN_dZ, points.cell, points.group, points.normal)
+    return dataclasses.replace(points, weight=weight)
 
 
 class ConstraintTerm:
@@ -93,7 +94,7 @@ class ConstraintTerm:
         self._last_violation = worst
         return False
 
-    def commit(self) -> None:
+    def commit(self, state=None) -> None:
         self.lam_committed = self.lam.copy()
         self._last_violation = np.inf
 
@@ -165,7 +166,7 @@ class PressureTerm:
     def augment(self, y, t) -> bool:
         return True
 
-    def commit(self) -> None:
+    def commit(self, state=None) -> None:
         pass
 
     def rollback(self) -> None:

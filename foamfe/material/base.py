@@ -5,9 +5,12 @@ Component orders (axisymmetric, hoop direction always principal):
   ``(RR, RZ, ZR, ZZ, TT)``;
 - symmetric tensors (b^e, tau), 4 components: ``(rr, rz, zz, tt)``.
 
-A material is any object with ``initial_state(n)`` and ``update(F, state)``.
-``update`` is a pure function of its arguments: it returns a *trial* state and never
-modifies ``state``; the caller commits the trial state once the global step converged.
+A material is any object with the methods of :class:`Material`: ``initial_state(n)``,
+``update(F, state)`` and ``youngs_modulus(rho_rel)``. ``update`` is a pure function of
+its arguments: it returns a *trial* state and never modifies ``state``; the caller
+commits the trial state once the global step converged. Its tangent is
+``A[p, i, j] = dP_i/dF_j`` in the 5-component order. (An elastic example outside the
+case files: ``compare.bench_felupe.NeoHooke``.)
 """
 
 from __future__ import annotations
@@ -111,5 +114,6 @@ class Material(Protocol):
         ...
 
     def youngs_modulus(self, rho_rel: np.ndarray) -> np.ndarray:
-        """E(rho*) (MPa), used to scale 'auto' penalties."""
+        """E(rho*) (MPa) at the current relative density, used to scale 'auto'
+        penalties."""
         ...
