@@ -28,6 +28,7 @@ from compare.metrics import (FIELDS, MethodRun, Snapshot, analytic_force, curve_
                              load_run_case, load_runs, split_tri6, uniaxial_setup)
 
 log = logging.getLogger(__name__)
+_UNDRAWN: set[str] = set()  # obstacle kinds already warned about
 
 #: label and unit of each plotted field
 FIELD_LABELS = {"q": ("von Mises stress q", "MPa"), "p": ("pressure p", "MPa"),
@@ -196,6 +197,10 @@ def _obstacle_patches(o, t: float, box: tuple[float, float, float, float]):
 
         p = np.asarray(o.points, dtype=float) + off
         return [Line2D(p[:, 0], p[:, 1], color="0.25", linewidth=2.5, zorder=5)]
+    if o.kind not in _UNDRAWN:  # once per kind, not once per figure
+        _UNDRAWN.add(o.kind)
+        log.warning("figures: obstacle kind %r has no drawing (compare/plots.py); left out",
+                    o.kind)
     return []
 
 

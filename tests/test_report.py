@@ -403,3 +403,19 @@ def test_report_says_what_ran_and_when_it_compiled(tmp_path, case, disc):
     assert "| Krylov solves | 17 | – |" in text
     assert "FEM compiled numba kernels in this run" in text and "EFG compiled" not in text
     assert "numba" in text.split("## Software")[1]
+
+
+def test_an_obstacle_kind_without_a_drawing_is_left_out_with_one_warning(caplog):
+    """A new obstacle kind that compare/plots.py cannot draw yet is named once, not
+    silently dropped from every figure."""
+    from types import SimpleNamespace
+
+    from compare.plots import _obstacle_patches
+
+    cone = SimpleNamespace(kind="cone_for_this_test", displacement=[0.0, -1.0])
+    with caplog.at_level(logging.WARNING, logger="compare.plots"):
+        for t in (0.5, 1.0):
+            assert _obstacle_patches(cone, t, (0.0, 1.0, 0.0, 1.0)) == []
+    assert [r.getMessage() for r in caplog.records].count(
+        "figures: obstacle kind 'cone_for_this_test' has no drawing (compare/plots.py); "
+        "left out") == 1
