@@ -159,6 +159,99 @@ def _frozen(data: dict) -> dict:
             for k, v in data.items()}
 
 
+def _signal_name(err: BaseException) -> str:
+    return "SIGINT" if isinstance(err, KeyboardInterrupt) else "SIGTERM"
+
+
+class _Recorder:
+    """One method's results on disk as its run goes (the contract of this module): the
+    run.json summary, the checkpoint of the last written row and the seconds spent
+    writing. Call each method inside a :meth:`SignalGuard.deferred` section."""
+
+    def __init__(self, case, method: str, solver, out: Path, restart: bool, t0: float,
+                 setup: float):
+        from foamfe.kernels import compiled_module
+        from foamfe.output import RunWriter
+
+        self.case, self.solver, self.t0, self.setup = case, solver, t0, setup
+        disc = solver.problem.disc
+        self.writer = RunWriter(out, disc, method, restart=restart)
+        data = self.writer.load_checkpoint() if restart else None
+        self.wall0 = 0.0  # wall time before the restart
+        if data is not None:
+            if np.shape(data["u"]) != (disc.ndofs,):
+                raise ValueError(f"{self.writer.checkpoint_path}: {np.shape(data['u'])} "
+                                 f"displacements for {disc.ndofs} DOFs (another case?)")
+            solver.restore(data)
+            self.wall0 = float(data.get("wall_time", 0.0))
+            log.info("%s: restarting at step %d, t = %.6g", method.upper(), solver.step,
+                     solver.t)
+        kernels = "numba" if compiled_module("foamfe.assembly_kernel") is not None else "numpy"
+        self.summary = {"method": method, "status": "running", "reason": "",
+                        "steps": solver.step, "newton_iterations": solver.total_iterations,
+                        "wall_time": self.wall0, "dofs": disc.ndofs,
+                        "cells": len(disc.mesh.cells), "points": disc.volume.size,
+                        "linear_solver": solver.linear.kind, "kernels": kernels}
+        t_out = time.perf_counter()
+        self.writer.write_summary(self.summary)
+        if data is None:
+            self._snapshot()
+        self.committed = _frozen(solver.checkpoint())  # the state of the last curve row
+        self.output = time.perf_counter() - t_out     # seconds spent writing results
+
+    def _snapshot(self) -> None:
+        s = self.solver
+        self.writer.write_fields(s.t, s.u, point_fields(s), node_fields(s))
+
+    def _times(self, now: float) -> dict:
+        wall = self.wall0 + now - self.t0
+        return dict(wall_time=wall, **self.solver.linear.stats,
+                    time_split=time_split(self.solver, self.setup, self.output, wall))
+
+    def step(self, rec) -> None:
+        """Write a converged step: its curve row, then (and only then) its checkpoint,
+        a snapshot at output times, a restart file every ``checkpoint_every`` steps."""
+        t_out = time.perf_counter()
+        row = {"t": rec.t, "displacement": rec.displacement, "force": rec.force,
+               "newton_iters": rec.iterations, "wall_time": self.wall0 + t_out - self.t0,
+               "step": rec.step, "dt": rec.dt}
+        if self.case.solver.stabilization > 0:
+            row.update(viscous=rec.viscous, viscous_work=rec.viscous_work)
+        self.writer.write_step(row)
+        self.committed = _frozen(self.solver.checkpoint())
+        self.summary.update(steps=rec.step, newton_iterations=self.solver.total_iterations)
+        if rec.output and self.case.output.fields:
+            self._snapshot()
+        every = self.case.output.checkpoint_every
+        if every and rec.step % every == 0:
+            self.writer.save_checkpoint({**self.committed, "wall_time": row["wall_time"]})
+        now = time.perf_counter()
+        self.output += now - t_out
+        self.summary.update(self._times(now))
+
+    def finish(self, status: str, reason: str, kernels_compiled: int) -> None:
+        """The final summary; on any end but 'finished' the checkpoint to resume from
+        and a snapshot of the last converged state."""
+        summary, solver = self.summary, self.solver
+        summary.update(status=status, reason=reason, kernels_compiled=kernels_compiled,
+                       **self._times(time.perf_counter()))
+        if status != "finished":   # the state to resume from, before anything else
+            self.writer.save_checkpoint({**self.committed, "wall_time": summary["wall_time"]})
+        at_last_row = float(self.committed["t"]) == solver.t  # not after a failed write
+        try:
+            if at_last_row:
+                summary["lost_ellipticity_points"] = lost_ellipticity(solver)
+            snaps = self.writer.snapshots()
+            if status != "finished" and self.case.output.fields and solver.step \
+                    and at_last_row and (not snaps or snaps[-1][0] < solver.t):
+                self._snapshot()  # where the run stopped
+        except Exception:
+            if status != "failed":
+                raise
+            log.exception("%s: the last snapshot failed too", summary["method"].upper())
+        self.writer.write_summary(summary)
+
+
 def run_method(case, method: str, mesh, out: Path, quiet: bool = False,
                restart: Path | None = None) -> dict:
     """Run one method; returns its run.json summary (status finished|stopped|interrupted|
@@ -169,116 +262,48 @@ def run_method(case, method: str, mesh, out: Path, quiet: bool = False,
     The checkpoint written on a stop or an interruption is the state of the last
     converged step, i.e. of the last row of ``curve.csv``.
     """
-    from foamfe.kernels import compiled_in_this_process, compiled_module
-    from foamfe.output import RunWriter
+    from foamfe.kernels import compiled_in_this_process
 
     t0 = time.perf_counter()
     compiled0 = compiled_in_this_process()
     with SignalGuard() as guard:
         try:
             solver = build_solver(case, method, mesh)
-            disc = solver.problem.disc
-            setup = time.perf_counter() - t0
         except (KeyboardInterrupt, _Terminated) as err:
-            name = "SIGINT" if isinstance(err, KeyboardInterrupt) else "SIGTERM"
+            name = _signal_name(err)
             log.warning("%s: %s while setting up; nothing written", method.upper(), name)
             return {"method": method, "status": "interrupted", "reason": f"{name} during "
                     "set-up", "steps": 0, "newton_iterations": 0, "wall_time": 0.0, "dofs": 0}
         with guard.deferred():
-            writer = RunWriter(out, disc, method, restart=restart is not None)
-            data = writer.load_checkpoint() if restart is not None else None
-            wall0 = 0.0
-            if data is not None:
-                if np.shape(data["u"]) != (disc.ndofs,):
-                    raise ValueError(f"{writer.checkpoint_path}: {np.shape(data['u'])} "
-                                     f"displacements for {disc.ndofs} DOFs (another case?)")
-                solver.restore(data)
-                wall0 = float(data.get("wall_time", 0.0))
-                log.info("%s: restarting at step %d, t = %.6g", method.upper(), solver.step,
-                         solver.t)
-            summary = {"method": method, "status": "running", "reason": "",
-                       "steps": solver.step, "newton_iterations": solver.total_iterations,
-                       "wall_time": wall0, "dofs": disc.ndofs, "cells": len(mesh.cells),
-                       "points": disc.volume.size, "linear_solver": solver.linear.kind,
-                       "kernels": "numba" if compiled_module("foamfe.assembly_kernel")
-                       is not None else "numpy"}
-            t_out = time.perf_counter()
-            writer.write_summary(summary)
-            if data is None:
-                writer.write_fields(0.0, solver.u, point_fields(solver),
-                                    node_fields(solver))
-            committed = _frozen(solver.checkpoint())  # state of the last curve row
-            output = time.perf_counter() - t_out  # seconds spent writing results
-        every = case.output.checkpoint_every
+            recorder = _Recorder(case, method, solver, out, restart is not None, t0,
+                                 time.perf_counter() - t0)
+        summary = recorder.summary
         bar = _progress(quiet)
 
-        stabilized = case.solver.stabilization > 0
-
         def on_step(rec):
-            nonlocal committed, output
             with guard.deferred():
-                t_out = time.perf_counter()
-                wall = wall0 + t_out - t0
-                row = {"t": rec.t, "displacement": rec.displacement, "force": rec.force,
-                       "newton_iters": rec.iterations, "wall_time": wall, "step": rec.step,
-                       "dt": rec.dt}
-                if stabilized:
-                    row.update(viscous=rec.viscous, viscous_work=rec.viscous_work)
-                writer.write_step(row)
-                committed = _frozen(solver.checkpoint())  # only once its row is written
-                summary.update(steps=rec.step, newton_iterations=solver.total_iterations)
-                if rec.output and case.output.fields:
-                    writer.write_fields(rec.t, solver.u, point_fields(solver),
-                                        node_fields(solver))
-                if every and rec.step % every == 0:
-                    writer.save_checkpoint({**committed, "wall_time": wall})
-                now = time.perf_counter()
-                output += now - t_out
-                wall = wall0 + now - t0
-                summary.update(wall_time=wall, **solver.linear.stats,
-                               time_split=time_split(solver, setup, output, wall))
+                recorder.step(rec)
             if bar is not None:
                 bar.update(rec.t - bar.n)
 
         try:
             status, reason = solver.run(on_step)
         except (KeyboardInterrupt, _Terminated) as err:
-            name = "SIGINT" if isinstance(err, KeyboardInterrupt) else "SIGTERM"
             status = "interrupted"
-            reason = (f"{name} at t = {solver.t:.6g}; resume from the last converged step "
-                      f"(step {summary['steps']}) with --restart")
+            reason = (f"{_signal_name(err)} at t = {solver.t:.6g}; resume from the last "
+                      f"converged step (step {summary['steps']}) with --restart")
         except Exception as err:  # a defect: keep what was computed and say where it broke
             log.exception("%s: internal error", method.upper())
             status = "failed"
             reason = (f"internal error after step {summary['steps']} (t = "
-                      f"{float(committed['t']):.6g}): {type(err).__name__}: {err}; the "
-                      "results up to that step are kept (please report this with the case)")
+                      f"{float(recorder.committed['t']):.6g}): {type(err).__name__}: "
+                      f"{err}; the results up to that step are kept (please report this "
+                      "with the case)")
         finally:
             if bar is not None:
                 bar.close()
         with guard.deferred():
-            wall = wall0 + time.perf_counter() - t0
-            summary.update(status=status, reason=reason, wall_time=wall,
-                           **solver.linear.stats,
-                           time_split=time_split(solver, setup, output, wall),
-                           kernels_compiled=compiled_in_this_process() - compiled0)
-            if status != "finished":   # the state to resume from, before anything else
-                writer.save_checkpoint({**committed, "wall_time": summary["wall_time"]})
-            at_last_row = float(committed["t"]) == solver.t  # not after a failed write
-            try:
-                if at_last_row:
-                    summary["lost_ellipticity_points"] = lost_ellipticity(solver)
-                snaps = writer.snapshots()
-                if status != "finished" and case.output.fields and solver.step \
-                        and at_last_row and (not snaps or snaps[-1][0] < solver.t):
-                    # the last converged state, where the run stopped, as a snapshot too
-                    writer.write_fields(solver.t, solver.u, point_fields(solver),
-                                        node_fields(solver))
-            except Exception:
-                if status != "failed":
-                    raise
-                log.exception("%s: the last snapshot failed too", method.upper())
-            writer.write_summary(summary)
+            recorder.finish(status, reason, compiled_in_this_process() - compiled0)
     (log.info if status == "finished" else log.warning)(
         "%s: %s (%s) — %d steps, %d Newton iterations, %.2f s, %d DOFs", method.upper(),
         status, reason, summary["steps"], summary["newton_iterations"], summary["wall_time"],
