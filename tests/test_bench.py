@@ -8,7 +8,8 @@ import numpy as np
 import pytest
 
 from compare.bench_common import cylinder_divisions, power_fit
-from compare.bench_felupe import NeoHooke, uniaxial_exact
+from compare.bench_felupe import uniaxial_exact
+from foamfe.material import NeoHooke
 
 
 def test_neo_hooke_tangent_matches_central_differences():

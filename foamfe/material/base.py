@@ -10,7 +10,7 @@ A material is any object with the methods of :class:`Material`: ``initial_state(
 its arguments: it returns a *trial* state and never modifies ``state``; the caller
 commits the trial state once the global step converged. Its tangent is
 ``A[p, i, j] = dP_i/dF_j`` in the 5-component order. (An elastic example outside the
-case files: ``compare.bench_felupe.NeoHooke``.)
+case files: ``foamfe.material.NeoHooke``.)
 """
 
 from __future__ import annotations
