@@ -54,13 +54,6 @@ class Mesh6:
         d = self.nodes[e[:, 1]] - self.nodes[e[:, 0]]
         return np.hypot(d[:, 0], d[:, 1])
 
-    def edge_cells(self, name: str) -> np.ndarray:
-        """(ne,) the cell that owns each boundary edge of ``name`` (by its mid-edge node,
-        which a boundary edge shares with no other cell)."""
-        owner = np.empty(len(self.nodes), dtype=np.int64)
-        owner[self.cells[:, 3:]] = np.arange(len(self.cells))[:, None]
-        return owner[self.edges[name][:, 2]]
-
 
 def graded(n: int, ratio: float = 1.0) -> np.ndarray:
     """``n + 1`` points on [0, 1] with consecutive intervals in geometric ``ratio``.

@@ -82,7 +82,7 @@ def build_problem(case, disc: Discretization, material) -> Problem:
 
     if case.obstacle:
         from .contact.term import contact_terms  # only cases with obstacles need it
-        cterms = contact_terms(case, disc, material)
+        cterms = contact_terms(case, disc, material, E0)
         terms = cterms + terms
         first = cterms[0]
         d = np.linalg.norm(first.obstacle.displacement)

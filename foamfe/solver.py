@@ -76,9 +76,7 @@ class Term(Protocol):
 
     def augment(self, y: np.ndarray, t: float) -> bool: ...
 
-    def commit(self, state: MaterialState | None = None) -> None:
-        """Accept the converged step (``state``: its material state, for terms whose
-        penalties follow the current stiffness)."""
+    def commit(self) -> None: ...
 
     def rollback(self) -> None: ...
 
@@ -512,7 +510,7 @@ class Solver:
         self.tangent, self._ellipticity = upd.A, None
         self.f_int = f_int
         for term in self.problem.terms:
-            term.commit(self.state)
+            term.commit()
 
     def _adapt_stabilization(self, failures: int = 0, easy: bool = False) -> None:
         """Adaptive stabilization: full damping from the STABILIZE_AFTER-th failed attempt

@@ -94,7 +94,7 @@ class ConstraintTerm:
         self._last_violation = worst
         return False
 
-    def commit(self, state=None) -> None:
+    def commit(self) -> None:
         self.lam_committed = self.lam.copy()
         self._last_violation = np.inf
 
@@ -166,7 +166,7 @@ class PressureTerm:
     def augment(self, y, t) -> bool:
         return True
 
-    def commit(self, state=None) -> None:
+    def commit(self) -> None:
         pass
 
     def rollback(self) -> None:

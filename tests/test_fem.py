@@ -225,13 +225,3 @@ def test_composite_triangle_rule_converges_on_a_kink():
     exact = (wf * f(xf)).sum()
     err = [abs((w * f(x)).sum() / exact - 1) for x, w in map(composite_triangle_rule, (1, 2, 3, 4))]
     assert err[3] < 0.05 * err[0], err
-
-
-def test_edge_cells_own_their_edges():
-    """Mesh6.edge_cells: the owning cell of each boundary edge holds its three nodes."""
-    from foamfe.geometry import frustum
-
-    mesh = frustum(60.0, 30.0, 120.0, 4, 6)
-    for name, edges in mesh.edges.items():
-        owner = mesh.cells[mesh.edge_cells(name)]
-        assert all(set(e) <= set(c) for e, c in zip(edges, owner)), name

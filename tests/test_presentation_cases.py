@@ -33,10 +33,8 @@ CASES = Path(__file__).resolve().parents[1] / "cases"
 
 #: coarse meshes (mm): uniaxial 2 x 4 cells, cone slice 3 x 6, indentation 6 x 5.
 #: Indentation with k_t = 0.5: with the default k_t = 0.10 the quasi-static path loses
-#: stability next to the punch edge (README, "indentation"): FEM stops at t = 0.10 on the
-#: default mesh, and how far a run gets there turns on small changes (EFG on this mesh
-#: stopped at t = 0.68 with the 'auto' contact penalty of E(rho*_0), and runs to the end
-#: with that of the current modulus).
+#: stability next to the punch edge (README, "indentation"), EFG stops at t = 0.68 on this
+#: mesh and FEM at t = 0.07 on the default one.
 COARSE = {"uniaxial_compression": ["mesh.size=12.5"], "cone_slice": ["mesh.size=20"],
           "indentation": ["mesh.size=10", "material.k_t=0.5"]}
 
@@ -51,20 +49,17 @@ COARSE = {"uniaxial_compression": ["mesh.size=12.5"], "cone_slice": ["mesh.size=
 AGREEMENT = {"uniaxial_compression": (1.0, 1e-4), "cone_slice": (0.5, 0.01),
              "indentation": (1.0, 0.06)}
 
-#: final force (N) of each coarse run. Last moved by the 'auto' contact penalties that
-#: follow the current modulus E(rho*) (SPEC.md §5; before, E(rho*_0)): FEM by -0.086,
-#: +0.082 and +0.39 %, EFG by -0.086, -0.26 and +0.21 % (uniaxial, cone slice,
-#: indentation). On the uniaxial case the stiffer penalty meets tol_gap = 1e-2 mm in the
-#: first Newton solve (penetration 0.0065 mm), where the softer one needed an
-#: augmentation that ended at 2e-4 mm: 8.9e-4 below the semi-analytic 991.48 N instead
-#: of 3e-5, both within what tol_gap admits (with tol_gap = 1e-4 both give 991.48). On
-#: the indentation the friction's elastic slip mu t_N / eps_T also changes with eps_T.
-REGRESSION = {("uniaxial_compression", "fem"): 990.5975553604776,
-              ("uniaxial_compression", "efg"): 990.5922329517366,
-              ("cone_slice", "fem"): 2081.3282148020976,
-              ("cone_slice", "efg"): 1842.6454970907114,
-              ("indentation", "fem"): 161.18445158771536,
-              ("indentation", "efg"): 152.76955367473732}
+#: final force (N) of each coarse run. Last moved by the stepping change that resumes
+#: the planned increment after an output and caps it (``loading.max_increment = 0.02``
+#: in the cone and indentation cases): a different step sequence, so FEM moved by +0.12,
+#: +1.9 and +0.9 % (the coarse uniaxial FEM now 1e-5 from its 1000-step value 991.44,
+#: the cone's from -5.5 % to -3.6 % of its 2157.8).
+REGRESSION = {("uniaxial_compression", "fem"): 991.4528706101817,
+              ("uniaxial_compression", "efg"): 991.4475327856833,
+              ("cone_slice", "fem"): 2079.618998357545,
+              ("cone_slice", "efg"): 1847.3646981168254,
+              ("indentation", "fem"): 160.5533323370769,
+              ("indentation", "efg"): 152.4460585971105}
 REGRESSION_RTOL = 1e-5
 
 
@@ -159,10 +154,9 @@ def test_indentation_default_stop_is_diagnosed_as_localization(tmp_path):
 
 
 def test_coarse_indentation_at_the_default_k_t_runs_through_with_relaxation(tmp_path):
-    """With k_t = 0.10 the rate-independent runs stop or not by small changes (see
-    COARSE); with the Duvaut-Lions regularization (relaxation_time 1e-4) both methods
-    reach the end (measured before the current-modulus contact penalty: FEM 124.9 N in
-    41 steps, EFG 138.5 N in 58; about 20 s)."""
+    """With k_t = 0.10 EFG stops at t = 0.68 on the 10 mm mesh (see COARSE); with the
+    Duvaut-Lions regularization (relaxation_time 1e-4) both methods reach the end
+    (measured FEM 124.9 N in 41 steps, EFG 138.5 N in 58; about 20 s)."""
     for method in ("fem", "efg"):
         summary, curve = run("indentation", method, tmp_path / method,
                              ["mesh.size=10", "material.relaxation_time=1e-4"])
@@ -199,9 +193,8 @@ def test_default_mesh_runs_to_the_end(name, method, tmp_path):
 def test_default_mesh_agreement_with_the_stronger_tension_tip(name, tmp_path):
     """Issue #5's goal on the default meshes: FEM and EFG final (= peak) forces within
     3 %, with k_t = 0.5, where FEM runs to the end (with the default k_t = 0.10 it stops
-    by localization, README). Measured with the current-modulus contact penalty: cone
-    slice 2134.38 / 2174.81 N (+1.89 %), indentation 147.21 / 149.66 N (+1.67 %); before
-    it (69705fc) 2134.3 / 2176.5 N and 147.17 / 149.65 N; the test took 54 s for both."""
+    by localization, README). Measured (69705fc): cone slice 2134.3 / 2176.5 N (+1.98 %),
+    indentation 147.17 / 149.65 N (+1.68 %); the test took 54 s for both."""
     forces = {}
     for method in ("fem", "efg"):
         summary, curve = run(name, method, tmp_path / method, ["material.k_t=0.5"])

@@ -340,38 +340,3 @@ def test_nodal_contact_traction_is_uniform_under_a_frictionless_plate():
     assert np.all(t_N[outer] == 0)
     force = solver.history[-1].force
     assert np.pi * case.geometry.radius ** 2 * t_N[top].mean() == pytest.approx(force, rel=1e-9)
-
-
-def test_auto_contact_penalty_follows_the_compacted_modulus():
-    """SPEC.md §5: the 'auto' penalty scales with the *current* modulus. After 50 %
-    homogeneous compression every top point's eps_N is 10 E(rho0 / J) / h with J of the
-    converged state (J < 1: the foam has compacted and stiffened); eps_T stays 0.1 eps_N;
-    a number given in [contact] is kept as given; a checkpoint carries the penalties."""
-    def modulus_and_size(solver):
-        F = solver.state.F
-        J = (F[:, 0] * F[:, 3] - F[:, 1] * F[:, 2]) * F[:, 4]
-        assert np.ptp(J) < 1e-8 and J[0] < 0.9
-        rho = case.material.rho_rel / J[:1]
-        disc = solver.problem.disc
-        h = np.concatenate([disc.mesh.edge_size(n)[disc.boundary[n].cell]
-                            for n in disc.boundary if n != "axis"])
-        return float(solver.problem.material.youngs_modulus(rho)[0]), h
-
-    case = load_case(VERIFY / "homogeneous_compression.toml")
-    solver = solve(case)
-    pair = solver.problem.terms[0].pair
-    E, h = modulus_and_size(solver)
-    assert E > 1.1 * youngs(case)
-    np.testing.assert_allclose(pair.eps_N, 10 * E / h, rtol=1e-9)
-    np.testing.assert_allclose(pair.eps_T, 0.1 * pair.eps_N, rtol=1e-12)
-
-    fresh = Solver(build_problem(case, solver.problem.disc, solver.problem.material),
-                   solver_settings(case))
-    fresh.restore(solver.checkpoint())
-    np.testing.assert_array_equal(fresh.problem.terms[0].pair.eps_N, pair.eps_N)
-
-    fixed = solve(load_case(VERIFY / "homogeneous_compression.toml",
-                            overrides=["contact.penalty_normal=50.0"]))
-    E, h = modulus_and_size(fixed)
-    assert np.all(fixed.problem.terms[0].pair.eps_N == 50.0)
-    np.testing.assert_allclose(fixed.problem.terms[0].pair.eps_T, E / h, rtol=1e-9)

@@ -71,17 +71,11 @@ class ContactPair:
     def __init__(self, obstacle: Obstacle, points: PointSet, eps_N, eps_T) -> None:
         self.obstacle, self.points = obstacle, points
         n = points.size
-        self.set_penalties(eps_N, eps_T)
+        self.eps_N = np.broadcast_to(np.asarray(eps_N, dtype=float), (n,)).copy()
+        self.eps_T = np.broadcast_to(np.asarray(eps_T, dtype=float), (n,)).copy()
         self.lam = np.zeros(n)
         self.history = SlipHistory.initial(n)
         self._committed = (self.lam.copy(), self.history.copy())
-
-    def set_penalties(self, eps_N, eps_T) -> None:
-        """New penalties for the next steps (the multipliers and the friction history,
-        tractions both, stay valid)."""
-        n = self.points.size
-        self.eps_N = np.broadcast_to(np.asarray(eps_N, dtype=float), (n,)).copy()
-        self.eps_T = np.broadcast_to(np.asarray(eps_T, dtype=float), (n,)).copy()
 
     def evaluate(self, u: np.ndarray, t: float) -> ContactResponse:
         """Response at nodal displacements ``u`` and time ``t`` (nothing is stored)."""
@@ -118,8 +112,7 @@ class ContactPair:
         lam, hist = self._committed
         touching = np.isfinite(hist.xi)  # xi is NaN where a point is not in contact
         return {"lam": lam.copy(), "xi": np.where(touching, hist.xi, 0.0),
-                "touching": touching, "t_T": hist.t_T.copy(),
-                "eps_N": self.eps_N.copy(), "eps_T": self.eps_T.copy()}
+                "touching": touching, "t_T": hist.t_T.copy()}
 
     def restore(self, data: dict) -> None:
         """Resume from :meth:`checkpoint` data."""
@@ -128,6 +121,4 @@ class ContactPair:
             xi[~np.asarray(data["touching"], dtype=bool)] = np.nan
         self._committed = (np.array(data["lam"], dtype=float),
                            SlipHistory(xi, np.array(data["t_T"], dtype=float)))
-        if "eps_N" in data:  # checkpoints before the penalties followed the stiffness
-            self.set_penalties(data["eps_N"], data["eps_T"])
         self.rollback()

@@ -247,7 +247,8 @@ def auto_penalty(E, h, factor: float = 10.0, ratio: float = 0.1):
 
     Parameters
     ----------
-    E : (n,) or scalar current Young's modulus at the contact points (MPa).
+    E : (n,) or scalar Young's modulus at the contact points (MPa; the cases use E(rho*_0),
+        see :func:`foamfe.contact.term.contact_terms`).
     h : (n,) or scalar local cell size (mm), e.g. :func:`foamfe.contact.facet_size`.
     """
     E, h = np.asarray(E, dtype=float), np.asarray(h, dtype=float)

@@ -36,10 +36,8 @@ class ContactTerm:
     """
 
     def __init__(self, name: str, obstacle, points, eps_N, eps_T, tol_gap: float,
-                 facets: np.ndarray | None = None, penalties=None):
+                 facets: np.ndarray | None = None):
         self.name = name
-        # state -> (eps_N, eps_T): 'auto' penalties that follow the converged stiffness
-        self.penalties = penalties
         self.facets = facets  # (ngroups, nodes) boundary facet of each group of points
         self.obstacle = obstacle
         self.pair = ContactPair(obstacle, points, eps_N, eps_T)
@@ -60,13 +58,9 @@ class ContactTerm:
         (:meth:`ContactPair.augment` of the last evaluation)."""
         return self.pair.augment(self.response, self.tol_gap)
 
-    def commit(self, state=None) -> None:
-        """Accept the converged step; 'auto' penalties then follow the stiffness of the
-        converged material ``state`` (a MaterialState) for the next step."""
+    def commit(self) -> None:
         self.pair.commit(self.response)
         self._committed = self.response
-        if self.penalties is not None and state is not None:
-            self.pair.set_penalties(*self.penalties(state))
 
     def rollback(self) -> None:
         """Back to the last converged step, its response included (what the reaction,
@@ -89,38 +83,30 @@ class ContactTerm:
         self.pair.restore(data)
 
 
-def contact_terms(case, disc, material) -> list[ContactTerm]:
+def contact_terms(case, disc, material, E0: float) -> list[ContactTerm]:
     """One term per obstacle, on the boundary points of every edge but the axis.
 
-    'auto' penalties: :func:`foamfe.contact.auto_penalty` with h the size of the boundary
-    facet of each point and E the current modulus E(rho*) there, the largest over the
-    volume points of the facet's cell, from the last converged state (SPEC.md §5: the
-    foam stiffens as it compacts). A number given in [contact] stays fixed.
+    'auto' penalties: :func:`foamfe.contact.auto_penalty` with E = E(rho0) and h the
+    size of the boundary facet of each point, fixed for the run. (Penalties that
+    followed the current modulus E(rho*), as SPEC.md §5 suggests, were measured and
+    dropped: changing from step to step where the foam densifies, they stopped the
+    extreme compression of the cone slice at 84 mm instead of 97.6 mm; CASES.md.)
     """
-    mesh = disc.mesh
     names = [n for n in disc.boundary if n != "axis"]
     points = concatenate([disc.boundary[n] for n in names])
-    h = np.concatenate([facet_size(mesh, n)[disc.boundary[n].cell] for n in names])
-    owner = np.concatenate([mesh.edge_cells(n)[disc.boundary[n].cell] for n in names])
+    h = np.concatenate([facet_size(disc.mesh, n)[disc.boundary[n].cell] for n in names])
+    eps_N, eps_T = auto_penalty(E0, h)
     co = case.contact
-    fixed_N = None if co.penalty_normal == "auto" else float(co.penalty_normal)
-    fixed_T = None if co.penalty_tangential == "auto" else float(co.penalty_tangential)
-
-    def penalties(state) -> tuple[np.ndarray, np.ndarray]:
-        E_cell = np.zeros(len(mesh.cells))
-        np.maximum.at(E_cell, disc.volume.cell, material.youngs_modulus(state.rho_rel))
-        eps_N, eps_T = auto_penalty(E_cell[owner], h)
-        return (eps_N if fixed_N is None else np.full_like(h, fixed_N),
-                eps_T if fixed_T is None else np.full_like(h, fixed_T))
-
-    follow = penalties if fixed_N is None or fixed_T is None else None
-    eps_N, eps_T = penalties(material.initial_state(disc.volume.size))
-    facets = np.vstack([mesh.edges[n] for n in names])
+    if co.penalty_normal != "auto":
+        eps_N = np.full_like(h, float(co.penalty_normal))
+    if co.penalty_tangential != "auto":
+        eps_T = np.full_like(h, float(co.penalty_tangential))
+    facets = np.vstack([disc.mesh.edges[n] for n in names])
     terms = []
     for i, cfg in enumerate(case.obstacle):
         obs = make_obstacle(cfg, i)
         terms.append(ContactTerm(f"contact{i}_{obs.name}", obs, points, eps_N, eps_T,
-                                 co.tol_gap, facets, follow))
+                                 co.tol_gap, facets))
     return terms
 
 

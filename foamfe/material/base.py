@@ -114,6 +114,5 @@ class Material(Protocol):
         ...
 
     def youngs_modulus(self, rho_rel: np.ndarray) -> np.ndarray:
-        """E(rho*) (MPa) at the current relative density, used to scale 'auto'
-        penalties."""
+        """E(rho*) (MPa); 'auto' penalties are scaled by E(rho*_0)."""
         ...
