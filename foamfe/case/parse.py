@@ -367,6 +367,8 @@ def _check_obstacle(ctx: Context, where: str, o: m.Obstacle, g: m.Geometry) -> N
         if any(a == b for a, b in zip(pts, pts[1:])):
             raise ctx.fail(f"{where}.points", "two consecutive points coincide",
                            "distinct consecutive points")
+    else:  # a kind added to OBSTACLE_KINDS needs its checks here (README, "Extending")
+        raise NotImplementedError(f"_check_obstacle: no input checks for kind {o.kind!r}")
     approach = _approach(o, g)
     if approach is not None and approach[0] > 0 and approach[0] >= approach[2] - _TOL * scale:
         raise ctx.fail(f"{where}.displacement", f"a travel of {approach[0]:.4g} mm towards "
