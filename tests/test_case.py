@@ -393,9 +393,6 @@ def test_table_columns_inferred_and_missing_file(tmp_path):
 
 # ---------------------------------------------------------------- material builder
 def test_build_material_matches_the_case():
-    mat_pkg = pytest.importorskip("foamfe.material")
-    if not hasattr(mat_pkg, "CrushableFoam"):
-        pytest.skip("foamfe.material has not landed yet")
     from foamfe.case import build_hardening, build_material, foam_parameters
 
     c = load_case(ROOT / "cases" / "uniaxial_compression.toml")

@@ -8,18 +8,13 @@ import numpy as np
 import pytest
 
 from compare import cli
+from compare.material_cmd import write_csv, yield_ellipse
 from foamfe.case import build_hardening, load_case
 
 ROOT = Path(__file__).resolve().parents[1]
 UNIAXIAL = ROOT / "cases" / "uniaxial_compression.toml"
 LAME = ROOT / "cases" / "verify" / "lame_tube.toml"
 COLUMNS = "strain,stress,p,q,eps_v_p,rho_rel"
-
-import foamfe.material as material
-from compare.material_cmd import write_csv, yield_ellipse
-
-needs_run_path = pytest.mark.skipif(not hasattr(material, "run_path"),
-                                    reason="foamfe.material.run_path has not landed yet")
 
 
 def test_yield_ellipse_lies_on_the_surface():
@@ -57,7 +52,6 @@ def uniaxial(tmp_path_factory):
     return out, read(out)
 
 
-@needs_run_path
 def test_csv_columns_and_rows(uniaxial):
     out, d = uniaxial
     assert d["strain"][0] == 0.0 and d["strain"][-1] == pytest.approx(-1.0, rel=1e-12)
@@ -65,7 +59,6 @@ def test_csv_columns_and_rows(uniaxial):
     assert (out / "material.png").stat().st_size > 10_000
 
 
-@needs_run_path
 def test_uniaxial_agrees_with_the_semi_analytic_solution(uniaxial):
     from foamfe.material import analytic
     from foamfe.case import foam_parameters
@@ -79,7 +72,6 @@ def test_uniaxial_agrees_with_the_semi_analytic_solution(uniaxial):
     assert err <= 1e-8, err
 
 
-@needs_run_path
 def test_uniaxial_nu_p_zero_stress_is_the_hardening_curve(uniaxial):
     """SPEC 7: with nu_p = 0 the axial Kirchhoff stress equals sigma_c(eps_a_p), and
     eps_v_p = eps_a_p; the state stays uniaxial (p = -stress/3, q = |stress|)."""
@@ -95,7 +87,6 @@ def test_uniaxial_nu_p_zero_stress_is_the_hardening_curve(uniaxial):
     assert d["rho_rel"][0] == pytest.approx(0.049) and d["rho_rel"][-1] > 0.049
 
 
-@needs_run_path
 def test_hydrostatic_and_elastic_shear(tmp_path):
     out = tmp_path / "hyd"
     assert cli.main(["material", str(UNIAXIAL), "--path", "hydrostatic", "--strain", "-0.3",

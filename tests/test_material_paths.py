@@ -30,15 +30,19 @@ def test_uniaxial_stress_matches_semi_analytic(nu_p):
 
 
 def test_uniaxial_nu_p_zero_stays_uniaxial():
-    """tau_zz = -sigma_c(eps_a_p) and the lateral strain is elastic only."""
+    """tau_zz = -sigma_c(eps_a_p) and the lateral strain is elastic only; sigma_c is SPEC
+    §1's curve written out here, independent of the hardening code."""
     prm = FoamParameters(nu_p=0.0)
-    hard = analytic_hardening(prm)
+    h, s_d, eps_d = 0.05, 0.002, 0.25
+    hard = analytic_hardening(prm, h=h, s_d=s_d, eps_d=eps_d)
     num = run_path(CrushableFoam(prm, hard), "uniaxial", -1.0, steps=50)
     ana = uniaxial_stress_solution(prm, hard, num["strain"])
     pl = ana["eps_a_p"] > 0
     assert pl.sum() > 40
     # with nu_p = 0, eps_a_p = eps_v_p: the axial stress is the defining curve itself
-    assert np.allclose(num["stress"][pl], -hard.sigma_c(num["eps_v_p"][pl]), rtol=1e-9)
+    e = num["eps_v_p"][pl]
+    sigma_c = prm.sigma_c0 + h * e + s_d * (np.exp(e / eps_d) - 1.0)
+    assert np.allclose(num["stress"][pl], -sigma_c, rtol=1e-9)
     E = prm.youngs_modulus(num["rho_rel"])
     lateral_elastic = -prm.nu * num["stress"] / E
     assert np.allclose(np.log(num["lam_r"]), lateral_elastic, rtol=1e-8, atol=1e-14)

@@ -245,12 +245,18 @@ def test_step_size_accuracy_non_proportional(record_property):
     record_property("step_error_tau", err_tau)
     record_property("step_error_eps_v_p", err_eps)
     assert np.isfinite(err_tau) and np.isfinite(err_eps)
-    # self-consistency of the substepped path: 500 substeps are closer to 1000 than 1 is
-    st_ = base
-    for k in range(1, 501):
-        st_ = MAT.update(F0 + (F1 - F0) * k / 500, st_, tangent=False).state
-    err_500 = np.linalg.norm(st_.tau - fine.state.tau) / np.linalg.norm(fine.state.tau)
-    assert err_500 < max(err_tau, 1e-12)
+    # backward Euler along the path is first order: doubling the substeps halves the
+    # error (measured against 4000 substeps: 0.0352, 0.0177, 0.0088, 0.0044 for 10, 20,
+    # 40, 80; one increment 0.31)
+    errors = []
+    for n_sub in (10, 20, 40):
+        st_ = base
+        for k in range(1, n_sub + 1):
+            st_ = MAT.update(F0 + (F1 - F0) * k / n_sub, st_, tangent=False).state
+        errors.append(np.linalg.norm(st_.tau - fine.state.tau) / np.linalg.norm(fine.state.tau))
+    rates = np.log2(np.array(errors[:-1]) / np.array(errors[1:]))
+    assert np.all((rates > 0.9) & (rates < 1.1)), (errors, rates)
+    assert 0.2 < err_tau < 0.4  # one increment: the measured 0.31, far outside the rate
 
 
 def test_local_newton_ends_below_its_tolerance():

@@ -39,7 +39,8 @@ COARSE = {"uniaxial_compression": ["mesh.size=12.5"], "cone_slice": ["mesh.size=
           "indentation": ["mesh.size=10", "material.k_t=0.5"]}
 
 #: FEM-EFG agreement on the coarse meshes: (fraction of the stroke, relative tolerance).
-#: uniaxial: homogeneous, both reproduce the semi-analytic curve (measured 5e-6);
+#: uniaxial: homogeneous, FEM and EFG within 5e-6 of each other (measured; each against the
+#: semi-analytic curve: tests/test_verify_fem.py, tests/test_verify_efg.py);
 #: cone slice: up to half the stroke (measured 0.50 % at 3 x 6 cells, falling to 0.03 %
 #: on the default mesh, CONVERGENCE.md); beyond it the wall folds and the coarse
 #: meshes differ by 8 %.

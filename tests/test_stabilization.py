@@ -36,6 +36,27 @@ def test_damping_is_a_positive_lumped_volume_matrix(method):
     assert m @ mesh.nodes[:, 1] == pytest.approx(V * 20.0 / 2, rel=1e-2)
 
 
+def test_damping_lumping_is_hrz_on_six_node_triangles():
+    """The diagonal of the consistent volume matrix of a TRI6 cell is A/30 at each corner
+    and 8A/45 at each mid-edge node (exact integrals of N_i^2); HRZ scales it to the
+    volume. On a thin ring far from the axis (2 pi R constant to 1e-4) the lumped m must
+    be those weights times 2 pi R, summed over the cells of each node."""
+    from foamfe.geometry import tube
+
+    mesh = tube(1e4, 1e4 + 2.0, 3.0, 2, 3)
+    disc = fem_discretization(mesh)
+    zeta, E0 = 1e-3, 7.0
+    m = stabilization_damping(disc, zeta, E0)[1::2] / (zeta * E0 / body_size(disc) ** 2)
+    v = mesh.nodes[mesh.cells]
+    area = 0.5 * np.abs((v[:, 1, 0] - v[:, 0, 0]) * (v[:, 2, 1] - v[:, 0, 1])
+                        - (v[:, 2, 0] - v[:, 0, 0]) * (v[:, 1, 1] - v[:, 0, 1]))
+    diag = np.zeros(len(mesh.nodes))
+    np.add.at(diag, mesh.cells[:, :3], (area / 30.0)[:, None])
+    np.add.at(diag, mesh.cells[:, 3:], (8.0 * area / 45.0)[:, None])
+    expected = diag * disc.volume.weight.sum() / diag.sum()
+    np.testing.assert_allclose(m, expected, rtol=3e-4)
+
+
 def _forces(zeta: float):
     case = load_case(CASE, overrides=["contact.tol_gap=1e-7", "loading.adaptive=false",
                                       "loading.steps=40", f"solver.stabilization={zeta}",

@@ -454,18 +454,18 @@ def _hertz(overrides):
     return rec.force / P - 1
 
 
-@pytest.mark.slow
 def test_hertz_force():
     """P within 5 % of Hertz at d = 0.05 mm, penetration tolerance 1e-4 mm (coarse
-    graded 12 x 12 mesh, one step; measured -0.09 % in 66 s; FEM on a 40 x 40 mesh:
-    +2.3 %, the finite body and the finite strain)."""
+    graded 12 x 12 mesh, one step; measured +1.34 % in 3.5 s on 2026-12-18, -0.09 % in
+    66 s with the code of an earlier session, when it was marked slow; FEM on a 40 x 40
+    mesh: +2.3 %, the finite body and the finite strain)."""
     assert abs(_hertz([])) <= 0.05
 
 
 def test_hertz_force_coarse_gap_tolerance():
     """Default-suite variant: the same mesh with the default penetration tolerance
     1e-2 mm (fewer augmentations; the gap may bias d by up to 20 %, P by up to 30 %).
-    Tolerance 5 %; measured -2.4 % in about 20 s."""
+    Tolerance 5 %; measured -1.66 % in 0.6 s (-2.4 % earlier)."""
     assert abs(_hertz(["contact.tol_gap=1e-2"])) <= 0.05
 
 
@@ -473,7 +473,7 @@ def test_hertz_linear_basis_default_vci():
     """The linear basis with its default VCI order 0 carries the contact case (one step);
     with order 1 it stalls in Newton (|R|/ref ~3e-5 at t = 0.031 here, 0.016 with the
     case's tight gap tolerance), the reason that order is opt-in.
-    Tolerance 5 % of Hertz, as above; measured -1.74 % in about 6 s."""
+    Tolerance 5 % of Hertz, as above; measured -1.75 % in 0.7 s."""
     assert abs(_hertz(["contact.tol_gap=1e-2", "efg.basis=linear"])) <= 0.05
 
 
