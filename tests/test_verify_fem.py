@@ -223,6 +223,7 @@ def test_hertz_sphere_force():
 
 # ------------------------------------------------------------------ 5. friction
 def friction_run(displacement):
+    """(mu, reaction, last response, solver, u after each step) of the sleeve case."""
     case = load_case(VERIFY / "friction_sleeve.toml")
     obstacle = dataclasses.replace(case.obstacle[0], displacement=displacement)
     case = dataclasses.replace(case, obstacle=(obstacle,))
@@ -230,14 +231,15 @@ def friction_run(displacement):
     disc = fem_discretization(mesh)
     problem = build_problem(case, disc, build_material(case))
     solver = Solver(problem, solver_settings(case))
-    status, reason = solver.run()
+    steps = []
+    status, reason = solver.run(lambda rec: steps.append((rec.t, solver.u.copy())))
     assert status == "finished", reason
     term = problem.terms[0]
-    return case.obstacle[0].friction, term.reaction(), term.response
+    return case.obstacle[0].friction, term.reaction(), term.response, solver, steps
 
 
 def test_friction_slip_tangential_equals_mu_normal():
-    mu, force, resp = friction_run((-0.1, -1.0))
+    mu, force, resp, _, _ = friction_run((-0.1, -1.0))
     normal, tangential = -force[0], -force[1]  # the sleeve pushes in -R and drags in -Z
     assert normal > 0 and tangential > 0
     assert resp.active.sum() > 0 and np.all(resp.slip[resp.active])
@@ -245,11 +247,26 @@ def test_friction_slip_tangential_equals_mu_normal():
 
 
 def test_friction_stick_below_coulomb_limit():
-    mu, force, resp = friction_run((-0.1, -0.001))
+    """In stick the regularised law is an elastic spring: each point's drag is eps_T
+    times its axial slip relative to the sleeve since its first converged step in
+    contact (the law's reference, :mod:`foamfe.contact.laws`); every point touches from
+    the first step, so the axial force is sum_p w_p eps_T (s_p(1) - s_p(t_1)) with
+    s = u_z - t d_z the point's position relative to the sleeve."""
+    d_z = -0.001
+    mu, force, resp, solver, steps = friction_run((-0.1, d_z))
     normal, tangential = -force[0], -force[1]
     assert normal > 0 and tangential > 0
     assert not resp.slip.any()
     assert tangential < mu * normal
+    pair, on = solver.problem.terms[0].pair, resp.active  # the outer face's points
+    assert on.sum() == 3 * solver.problem.disc.mesh.edges["outer"].shape[0]
+
+    def relative(t, u):
+        return pair.points.interpolate(u)[on, 1] - t * d_z
+
+    slip = relative(*steps[-1]) - relative(*steps[0])
+    spring = np.sum(pair.points.weight[on] * pair.eps_T[on] * slip)
+    assert tangential == pytest.approx(spring, rel=1e-9)
 
 
 # ------------------------------------------------------------------ 6. Newton
