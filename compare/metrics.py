@@ -253,11 +253,12 @@ def analytic_force(case, displacement) -> np.ndarray | None:
               = s\\, \\tau_{zz}\\, \\frac{\\pi R_0^2}{\\lambda_z},
               \\qquad J = \\lambda_r^2 \\lambda_z .
 
-    Returns None if the case is not homogeneous uniaxial (:func:`uniaxial_setup`).
+    Returns None if the case is not homogeneous uniaxial (:func:`uniaxial_setup`) or its
+    model has no semi-analytic curve here.
     """
     setup = uniaxial_setup(case)
-    if setup is None:
-        return None
+    if setup is None or case.material.model not in ("hencky", "crushable_foam"):
+        return None  # not homogeneous uniaxial, or a model without a curve here
     from foamfe.case import build_hardening, foam_parameters
 
     d = np.asarray(displacement, dtype=float)
@@ -266,8 +267,6 @@ def analytic_force(case, displacement) -> np.ndarray | None:
         raise ValueError("analytic_force: displacement beyond the height of the cylinder")
     strain = np.log(lam_z)
     params = foam_parameters(case)
-    if case.material.model not in ("hencky", "crushable_foam"):
-        return None  # no semi-analytic curve of this model here
     if case.material.model == "hencky":
         lnJ = (1.0 - 2.0 * params.nu) * strain
         rho = np.minimum(params.rho_rel * np.exp(-lnJ), 1.0)
