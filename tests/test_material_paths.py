@@ -132,3 +132,15 @@ def test_run_path_errors():
 def test_throughput_runs():
     assert throughput(n=2000, plastic=False, repeats=1) > 0
     assert throughput(n=2000, plastic=True, repeats=1) > 0
+
+
+def test_uniaxial_path_of_any_material_the_neo_hookean():
+    """run_path uses only the material contract: the Neo-Hookean solid (no foam
+    parameters) in uniaxial stress to lam_z = 0.8 gives the nominal stress of the
+    peer bench's independent solution (brentq on P_RR = 0), P_ZZ = tau_zz / lam_z."""
+    from compare.bench_felupe import PROBLEM, uniaxial_exact
+    from foamfe.material import NeoHooke
+
+    num = run_path(NeoHooke(PROBLEM["mu"], PROBLEM["bulk"]), "uniaxial", np.log(0.8), steps=20)
+    exact = -uniaxial_exact(0.2 * PROBLEM["height"]) / (np.pi * PROBLEM["radius"] ** 2)
+    assert num["stress"][-1] / 0.8 == pytest.approx(exact, rel=1e-10)

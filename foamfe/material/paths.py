@@ -27,7 +27,8 @@ def _check(upd: MaterialUpdate, k: int, what: str) -> None:
 
 
 def _uniaxial_increment(mat, lam_z: float, guesses, state: MaterialState, k: int,
-                        tol: float, max_iter: int = 60) -> tuple[MaterialUpdate, float]:
+                        tol: float, floor: float,
+                        max_iter: int = 60) -> tuple[MaterialUpdate, float]:
     """Solve tau_rr(lam_r) = 0 at fixed lam_z by a safeguarded Newton method.
 
     tau_rr = lam_r P_RR, d tau_rr/d lam_r = lam_r (A[RR, RR] + A[RR, TT]) + P_RR
@@ -48,7 +49,7 @@ def _uniaxial_increment(mat, lam_z: float, guesses, state: MaterialState, k: int
     lo, hi = -np.inf, np.inf          # tau_rr(lo) < 0 < tau_rr(hi)
     for _ in range(max_iter):
         r = upd.state.tau[0, 0]
-        scale = max(abs(upd.state.tau[0, 2]), mat.params.p_c0)
+        scale = max(abs(upd.state.tau[0, 2]), floor)
         if abs(r) <= tol * scale:
             return upd, lam_r
         if r < 0:
@@ -83,11 +84,13 @@ def run_path(mat, path: str, strain: float, steps: int = 100, tol: float = 1e-13
 
     Parameters
     ----------
-    mat : a ``Material`` (``CrushableFoam`` or ``Hencky``).
+    mat : any :class:`~foamfe.material.base.Material` (``CrushableFoam``, ``Hencky``,
+        ``NeoHooke``, ...): only its contract is used.
     path : ``"uniaxial"``, ``"hydrostatic"`` or ``"shear"``.
     strain : final ln lam_z (uniaxial), ln lam (hydrostatic) or gamma (shear).
     steps : number of equal increments.
-    tol : uniaxial lateral equilibrium |tau_rr| <= tol max(|tau_zz|, p_c0).
+    tol : uniaxial lateral equilibrium |tau_rr| <= tol max(|tau_zz|, 1e-3 E0), with E0
+        the material's modulus at rest.
 
     Returns
     -------
@@ -106,6 +109,11 @@ def run_path(mat, path: str, strain: float, steps: int = 100, tol: float = 1e-13
         raise ValueError(f"run_path: steps must be >= 1, got {steps!r}")
     steps = int(steps)
     state = mat.initial_state(1)
+    floor = 1e-3 * float(mat.youngs_modulus(state.rho_rel)[0])
+    # Poisson's ratio of the tangent at rest, lambda / (2 (lambda + mu)), for the first
+    # guess of each uniaxial increment
+    A0 = mat.update(state.F.copy(), state).A[0]
+    nu = float(A0[0, 3] / (A0[0, 0] + A0[0, 3]))
     rows = {key: np.zeros(steps + 1) for key in _KEYS}
     rows["rho_rel"][0] = state.rho_rel[0]
     lam_r = 1.0
@@ -116,11 +124,12 @@ def run_path(mat, path: str, strain: float, steps: int = 100, tol: float = 1e-13
             x = strain * k / steps
             if path == "uniaxial":
                 dx = strain / steps
-                elastic = lam_r * float(np.exp(-mat.params.nu * dx))  # elastic lateral contraction
+                elastic = lam_r * float(np.exp(-nu * dx))  # elastic lateral contraction
                 isochoric = lam_r * float(np.exp(-0.5 * dx))
                 guesses = ((lam_r * lam_r / prev_lr, elastic, isochoric, lam_r) if k > 1
                            else (elastic, isochoric, lam_r))
-                upd, lr = _uniaxial_increment(mat, float(np.exp(x)), guesses, state, k, tol)
+                upd, lr = _uniaxial_increment(mat, float(np.exp(x)), guesses, state, k, tol,
+                                              floor)
                 prev_lr, lam_r = lam_r, lr
                 lam_r_hist[k] = lr
                 stress = upd.state.tau[0, 2]
