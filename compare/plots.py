@@ -28,7 +28,7 @@ from compare.metrics import (FIELDS, MethodRun, Snapshot, analytic_force, curve_
                              load_run_case, load_runs, split_tri6, uniaxial_setup)
 
 log = logging.getLogger(__name__)
-_UNDRAWN: set[str] = set()  # obstacle kinds already warned about
+_UNDRAWN: set[str] = set()  # obstacle kinds already warned about (once per process)
 
 #: label and unit of each plotted field
 FIELD_LABELS = {"q": ("von Mises stress q", "MPa"), "p": ("pressure p", "MPa"),

@@ -205,15 +205,19 @@ def test_material_ranges_and_k():
     assert parse_case(base + "nu_p = 0.5\nsigma_c0 = 0.12\n").material.k == pytest.approx(0.12 / 0.04047)
 
 
-def test_elastic_model_rejects_plastic_keys_and_ignores_yield_ones():
+def test_elastic_model_rejects_plastic_keys():
     """model = 'hencky' is elastic: a relaxation time or substeps would be silently
-    ignored (and the report would claim a regularized model), so they are errors; the
-    foam's yield keys are ignored, so their ranges are not checked."""
+    ignored (and the report would claim a regularized model), so they are errors. Its
+    parameters are the foam's, so k = sigma_c0/p_c0 is checked as for the foam (the
+    material could not be built otherwise), and a valid case builds."""
+    from foamfe.case import build_material
+
     base = MINIMAL + '[material]\nmodel = "hencky"\n'
     for key in ("relaxation_time = 1e-3", "substep_size = 0.01"):
         e = error_of(base + key + "\n")
         assert e.field == "material." + key.split()[0] and "hencky" in e.message, key
-    assert parse_case(base + "sigma_c0 = 0.13\n").material.sigma_c0 == 0.13
+    assert error_of(base + "sigma_c0 = 0.13\n").field == "material.sigma_c0"
+    assert type(build_material(parse_case(base))).__name__ == "Hencky"
 
 
 def test_geometry_kinds_and_edges():
@@ -477,3 +481,16 @@ def test_efg_quadrature_keys_reach_the_discretization():
         assert disc.volume.group == nv and disc.volume.size == nv * len(mesh.cells)
         assert all(b.group == nb and b.size == nb * len(mesh.edges[name])
                    for name, b in disc.boundary.items())
+
+
+def test_an_obstacle_kind_without_input_checks_fails_loudly():
+    """A kind added to OBSTACLE_KINDS but not to _check_obstacle would run unchecked
+    (a start inside the body, a travel through it): the parser refuses it instead."""
+    from types import SimpleNamespace
+
+    from foamfe.case.parse import _check_obstacle
+
+    geometry = parse_case(MINIMAL).geometry
+    cone = SimpleNamespace(kind="cone", displacement=(0.0, -1.0))
+    with pytest.raises(NotImplementedError, match="no input checks for kind 'cone'"):
+        _check_obstacle(None, "obstacle.0", cone, geometry)

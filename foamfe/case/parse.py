@@ -223,16 +223,16 @@ def _material(ctx: Context, raw: Any, base_dir: Path) -> m.MaterialSpec:
     else:
         hard = m.Hardening(**h)
     mat = m.MaterialSpec(**values, hardening=hard)
-    if mat.model == "hencky":  # elastic: the foam's yield and rate keys do not apply
+    if not 0.0 < mat.k < 3.0:  # also for hencky: its parameters are the foam's
+        raise ctx.fail("material.sigma_c0", f"k = sigma_c0/p_c0 = {mat.k:.4g} is out of "
+                       "range", "0 < sigma_c0/p_c0 < 3")
+    if mat.model == "hencky":  # elastic: the foam's flow and rate keys do not apply
         for key in ("relaxation_time", "substep_size"):
             if getattr(mat, key) > 0.0:
                 raise ctx.fail(f"material.{key}", f"{key} = {getattr(mat, key):g} is a key "
                                "of the crushable foam's plastic flow, but model = 'hencky' "
                                "is elastic", f"{key} = 0, or model = 'crushable_foam'")
         return mat
-    if not 0.0 < mat.k < 3.0:
-        raise ctx.fail("material.sigma_c0", f"k = sigma_c0/p_c0 = {mat.k:.4g} is out of "
-                       "range", "0 < sigma_c0/p_c0 < 3")
     if mat.substep_size > 0.0 and mat.relaxation_time > 0.0:
         raise ctx.fail("material.substep_size", "substepping is for the rate-independent "
                        "model, but relaxation_time > 0", "substep_size = 0 where "

@@ -110,10 +110,14 @@ def run_path(mat, path: str, strain: float, steps: int = 100, tol: float = 1e-13
     steps = int(steps)
     state = mat.initial_state(1)
     floor = 1e-3 * float(mat.youngs_modulus(state.rho_rel)[0])
-    # Poisson's ratio of the tangent at rest, lambda / (2 (lambda + mu)), for the first
-    # guess of each uniaxial increment
-    A0 = mat.update(state.F.copy(), state).A[0]
-    nu = float(A0[0, 3] / (A0[0, 0] + A0[0, 3]))
+    if path == "uniaxial":
+        # the lateral contraction ratio of the tangent at rest (tau_rr = 0):
+        # A[RR, ZZ] / (A[RR, RR] + A[RR, TT]), lambda / (2 (lambda + mu)) if isotropic,
+        # for the first guess of each increment
+        rest = mat.update(state.F.copy(), state)
+        _check(rest, 0, "at rest")
+        A0 = rest.A[0]
+        nu = float(A0[0, 3] / (A0[0, 0] + A0[0, 4]))
     rows = {key: np.zeros(steps + 1) for key in _KEYS}
     rows["rho_rel"][0] = state.rho_rel[0]
     lam_r = 1.0
