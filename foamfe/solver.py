@@ -637,7 +637,8 @@ class Solver:
             self.timings[k] = float(data.get(f"timing:{k}", 0.0))
         for k in self.linear.stats:
             self.linear.stats[k] = int(data.get(f"linear:{k}", 0))
-        self.state = MaterialState(**{k: np.array(data[f"state.{k}"]) for k in vars(self.state)})
+        self.state = type(self.state)(**{k: np.array(data[f"state.{k}"])
+                                         for k in vars(self.state)})
         self.tangent = self._ellipticity = None
         self.multiplier = np.array(data["multiplier"]) if "multiplier" in data else None
         for term in self.problem.terms:

@@ -205,3 +205,48 @@ def test_tangent_predictor_sees_the_steps_viscous_term():
     free = predicted()
     damped = predicted("solver.stabilization=0.05", "solver.stabilization_adaptive=false")
     assert free < damped <= 0.95 * free   # u_z: negative, a little smaller with damping
+
+
+def test_a_material_state_with_more_fields_survives_copies_and_checkpoints():
+    """The material contract lets a model carry more internal variables in a
+    MaterialState subclass: the solver's copies and its checkpoint/restore keep the
+    class and every field. Here the extra field counts the converged steps: every update
+    starts from the committed state (count + 1), so after the run it equals the number
+    of steps, whatever the iterations, line searches and cut-backs in between."""
+    from foamfe.material.base import MaterialState
+
+    @dataclasses.dataclass
+    class CountedState(MaterialState):
+        count: np.ndarray = None
+
+    class Counting:
+        def __init__(self, inner):
+            self.inner = inner
+
+        def initial_state(self, n):
+            return CountedState(**vars(self.inner.initial_state(n)), count=np.zeros(n))
+
+        def update(self, F, state, tangent=True, dt=None, guess=None):
+            upd = self.inner.update(F, state, tangent, dt, guess)
+            upd.state = CountedState(**vars(upd.state), count=state.count + 1)
+            return upd
+
+        def youngs_modulus(self, rho_rel):
+            return self.inner.youngs_modulus(rho_rel)
+
+    case = load_case(Path(__file__).resolve().parents[1] / "cases" / "verify" /
+                     "homogeneous_compression.toml")
+    disc = fem_discretization(build_mesh(case))
+    material = Counting(build_material(case))
+    solver = Solver(build_problem(case, disc, material), solver_settings(case))
+    status, reason = solver.run()
+    assert status == "finished", reason
+    assert type(solver.state) is CountedState
+    assert np.all(solver.state.count == len(solver.history))
+    assert solver.total_iterations > len(solver.history)  # so it does not count iterations
+    part = solver.state.take(np.arange(3))
+    assert type(part) is CountedState and part.count.shape == (3,)
+    fresh = Solver(build_problem(case, disc, material), solver_settings(case))
+    fresh.restore(solver.checkpoint())
+    assert type(fresh.state) is CountedState
+    np.testing.assert_array_equal(fresh.state.count, solver.state.count)

@@ -31,6 +31,9 @@ SYM_COMPONENTS = ("rr", "rz", "zz", "tt")
 class MaterialState:
     """State at n points after an update (all arrays have n rows).
 
+    A material with more internal variables returns a dataclass subclass with more
+    fields; copies, subsets and checkpoints keep its class and every field.
+
     Attributes
     ----------
     F : (n, 5) deformation gradient this state belongs to.
@@ -48,7 +51,7 @@ class MaterialState:
 
     def take(self, index) -> "MaterialState":
         """The state at a subset of points (a copy)."""
-        return MaterialState(*(getattr(self, f.name)[index].copy() for f in fields(self)))
+        return type(self)(*(getattr(self, f.name)[index].copy() for f in fields(self)))
 
     def put(self, index, other: "MaterialState") -> None:
         """Overwrite the points ``index`` with ``other`` (in place)."""
@@ -56,7 +59,7 @@ class MaterialState:
             getattr(self, f.name)[index] = getattr(other, f.name)
 
     def copy(self) -> "MaterialState":
-        return MaterialState(*(getattr(self, f.name).copy() for f in fields(self)))
+        return type(self)(*(getattr(self, f.name).copy() for f in fields(self)))
 
     @property
     def p(self) -> np.ndarray:
