@@ -46,6 +46,7 @@ PLOT_FIELDS = FIELDS + ("ellipticity",)
 #: the indicator's sign matters, so it gets a diverging map centred on 0
 FIELD_COLORS = {"ellipticity": ("RdBu", (-1.0, 1.0))}
 OBSTACLE_STYLE = dict(facecolor="0.72", edgecolor="0.25", linewidth=1.0, zorder=5)
+OBSTACLE_LINE = dict(color="0.25", linewidth=2.5, zorder=5)  # profiles drawn as lines
 
 
 #: relative spread below which a field is drawn as uniform (:func:`color_range`)
@@ -167,8 +168,10 @@ def _obstacle_patches(o, t: float, box: tuple[float, float, float, float]):
     """Matplotlib artists of the case obstacle ``o`` at time t inside box (x0, x1, z0, z1).
 
     Plates are bands on their far side, spheres half discs (R >= 0), punches their
-    profile, polylines their line.
+    profile, polylines their line; any other kind the line of its contact profile
+    (:func:`foamfe.contact.primitives.outline`).
     """
+    from matplotlib.lines import Line2D
     from matplotlib.patches import Polygon, Wedge
 
     x0, x1, z0, z1 = box
@@ -193,15 +196,23 @@ def _obstacle_patches(o, t: float, box: tuple[float, float, float, float]):
         pts = np.vstack([[0.0, zt], arc, [a, top], [0.0, top]])
         return [Polygon(pts, closed=True, **OBSTACLE_STYLE)]
     if o.kind == "polyline":
-        from matplotlib.lines import Line2D
-
         p = np.asarray(o.points, dtype=float) + off
-        return [Line2D(p[:, 0], p[:, 1], color="0.25", linewidth=2.5, zorder=5)]
-    if o.kind not in _UNDRAWN:  # once per kind, not once per figure
-        _UNDRAWN.add(o.kind)
-        log.warning("figures: obstacle kind %r has no drawing (compare/plots.py); left out",
-                    o.kind)
-    return []
+        return [Line2D(p[:, 0], p[:, 1], **OBSTACLE_LINE)]
+    from foamfe.contact.primitives import outline
+    from foamfe.contact.term import make_obstacle
+
+    try:  # any other kind: its contact profile as a line
+        pieces = make_obstacle(o).pieces
+    except (AttributeError, TypeError, ValueError):
+        pieces = None
+    if not pieces:
+        if o.kind not in _UNDRAWN:  # once per kind, not once per figure
+            _UNDRAWN.add(o.kind)
+            log.warning("figures: obstacle kind %r has no drawing (compare/plots.py); "
+                        "left out", o.kind)
+        return []
+    p = outline(pieces, 2.0 * span) + off
+    return [Line2D(p[:, 0], p[:, 1], **OBSTACLE_LINE)]
 
 
 def _obstacle_extent(o, t: float, span: float) -> np.ndarray:

@@ -406,8 +406,8 @@ def test_report_says_what_ran_and_when_it_compiled(tmp_path, case, disc):
 
 
 def test_an_obstacle_kind_without_a_drawing_is_left_out_with_one_warning(caplog):
-    """A new obstacle kind that compare/plots.py cannot draw yet is named once, not
-    silently dropped from every figure."""
+    """A new obstacle kind that neither compare/plots.py nor make_obstacle knows is
+    named once, not silently dropped from every figure."""
     from types import SimpleNamespace
 
     from compare.plots import _obstacle_patches
@@ -419,3 +419,40 @@ def test_an_obstacle_kind_without_a_drawing_is_left_out_with_one_warning(caplog)
     assert [r.getMessage() for r in caplog.records].count(
         "figures: obstacle kind 'cone_for_this_test' has no drawing (compare/plots.py); "
         "left out") == 1
+
+
+def test_outline_lies_on_the_contact_profile_in_order():
+    """foamfe.contact.primitives.outline, the figures' drawing of any obstacle: every
+    point projects onto the profile with g = 0 (to round-off), in increasing xi, and the
+    punch's outline runs down its side, round the fillet and along its face."""
+    from foamfe.contact.obstacles import Plate, Polyline, Punch, Sphere
+    from foamfe.contact.primitives import nearest, outline
+
+    for obs in (Punch(10.0, 2.0, (0.0, 50.0)), Sphere((0.0, 70.0), 20.0),
+                Polyline([[0.0, 60.0], [10.0, 55.0], [20.0, 58.0], [30.0, 50.0]]),
+                Plate((0.0, 50.0), (0.0, -1.0))):
+        pts = outline(obs.pieces, 30.0)
+        proj = nearest(obs.pieces, pts)
+        assert np.abs(proj.g).max() <= 1e-12 * 100.0, type(obs).__name__
+        xi = proj.xi[:-1] if isinstance(obs, Sphere) else proj.xi  # a circle ends on its cut
+        assert np.all(np.diff(xi) >= -1e-9), type(obs).__name__
+    punch = outline(Punch(10.0, 2.0, (0.0, 50.0)).pieces, 30.0)
+    assert punch[0].tolist() == [10.0, 82.0] and punch[-1].tolist() == [-22.0, 50.0]
+    fillet = punch[(punch[:, 0] > 8.0) & (punch[:, 0] < 10.0)]
+    np.testing.assert_allclose(np.hypot(fillet[:, 0] - 8.0, fillet[:, 1] - 52.0), 2.0)
+
+
+def test_an_obstacle_kind_make_obstacle_knows_is_drawn_from_its_profile(monkeypatch):
+    """A kind without its own drawing but with a contact profile is drawn as the line
+    of that profile, moved with the obstacle."""
+    from types import SimpleNamespace
+
+    import foamfe.contact.term as term
+    from compare.plots import _obstacle_patches
+    from foamfe.contact.obstacles import Punch
+
+    monkeypatch.setattr(term, "make_obstacle", lambda cfg: Punch(10.0, 2.0, (0.0, 50.0)))
+    new = SimpleNamespace(kind="new_kind_for_this_test", displacement=[0.0, -4.0])
+    (line,) = _obstacle_patches(new, 0.5, (0.0, 60.0, 0.0, 50.0))
+    x, z = line.get_data()
+    assert min(z) == pytest.approx(48.0) and max(x) == pytest.approx(10.0)

@@ -146,6 +146,29 @@ class Corner:
                      np.full(n, self.xi_v))
 
 
+def outline(pieces: list, extent: float, per_arc: int = 16) -> np.ndarray:
+    """(m, 2) points along a profile in the order of xi, for drawing it: segment ends,
+    ``per_arc`` points on each arc (:math:`\\theta = \\theta_{mid} - o\\varphi`,
+    :math:`\\xi = \\xi_{mid} + r\\varphi`), the corners; infinite segments and rays are
+    cut ``extent`` beyond their finite end (or either side of their point)."""
+    samples: list[tuple[float, np.ndarray]] = []
+    for p in pieces:
+        if isinstance(p, Segment):
+            lo = p.lo if np.isfinite(p.lo) else (min(0.0, p.hi) if np.isfinite(p.hi)
+                                                 else 0.0) - extent
+            hi = p.hi if np.isfinite(p.hi) else max(0.0, lo) + extent
+            samples += [(p.xi0 + s, p.a + s * p.d) for s in (lo, hi)]
+        elif isinstance(p, Arc):
+            for phi in np.linspace(-p.half, p.half, per_arc):
+                theta = p.theta_mid - p.orient * phi
+                samples.append((p.xi_mid + p.r * phi,
+                                p.c + p.r * np.array([np.cos(theta), np.sin(theta)])))
+        else:
+            samples.append((p.xi_v, p.v))
+    samples.sort(key=lambda item: item[0])
+    return np.array([x for _, x in samples]).reshape(-1, 2)
+
+
 #: the first column of :func:`table`
 SEGMENT, ARC, CORNER = 0.0, 1.0, 2.0
 
