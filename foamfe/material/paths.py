@@ -109,8 +109,8 @@ def run_path(mat, path: str, strain: float, steps: int = 100, tol: float = 1e-13
         raise ValueError(f"run_path: steps must be >= 1, got {steps!r}")
     steps = int(steps)
     state = mat.initial_state(1)
-    floor = 1e-3 * float(mat.youngs_modulus(state.rho_rel)[0])
     if path == "uniaxial":
+        floor = 1e-3 * float(mat.youngs_modulus(state.rho_rel)[0])  # of the equilibrium test
         # the lateral contraction ratio of the tangent at rest (tau_rr = 0):
         # A[RR, ZZ] / (A[RR, RR] + A[RR, TT]), lambda / (2 (lambda + mu)) if isotropic,
         # for the first guess of each increment
