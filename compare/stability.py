@@ -13,7 +13,10 @@ recorded as rows of a table, a figure and a section of ``DIR/STABILITY.md``:
 4. a plateau material (h = 0, s_d = 0) under displacement control;
 5. extreme compression of the cone slice (80 mm and beyond): where each method stops;
 6. the material point under random large increments: failure rate of the return
-   mapping without and with substepping.
+   mapping without and with substepping;
+7. the spectrum of the converged tangent along the default cone slice and indentation,
+   which localize: a limit point or lost stability where they stop
+   (:mod:`compare.spectrum`).
 
 Every run that fails or is rejected is a result, not an error: the study records the
 reason and goes on.
@@ -67,6 +70,11 @@ class StabilityConfig:
     fuzz_points: int = 2000
     fuzz_sizes: tuple = (0.05, 0.1, 0.2, 0.5, 1.0, 2.0)
     fuzz_substeps: tuple = ((), (4,), (4, 16), (4, 16, 64))
+    # the default meshes, where the runs stop (coarser ones carry them to the end)
+    spectrum_runs: tuple = ((("cone_slice.toml", ()), ("fem", "efg")),
+                            (("indentation.toml", ()), ("fem",)))
+    spectrum_every: int = 10      # a spectrum at every 10th converged step
+    spectrum_last: int = 6        # and at each of the last 6
     methods: tuple = METHODS
     seed: int = 20060101
 
@@ -84,7 +92,9 @@ class StabilityConfig:
                    extreme_case=(small[0], small[1] + ("loading.max_steps=60",
                                                        "loading.min_step=1e-2")),
                    extreme_depths=(4.0, 16.0), fuzz_case=small[0], fuzz_points=40,
-                   fuzz_sizes=(0.1, 1.0), fuzz_substeps=((), (4, 16)))
+                   fuzz_sizes=(0.1, 1.0), fuzz_substeps=((), (4, 16)),
+                   spectrum_runs=((small, ("fem", "efg")),), spectrum_every=2,
+                   spectrum_last=1)
 
 
 # ----------------------------------------------------------------- one run
@@ -402,6 +412,27 @@ def study_material(cfg: StabilityConfig) -> list[dict]:
     return rows
 
 
+# ----------------------------------------------------------------- 7 spectrum
+
+def study_spectrum(cfg: StabilityConfig) -> list[dict]:
+    """Spectra of the converged tangent along each run (:func:`compare.spectrum.run_spectra`)."""
+    from compare.spectrum import run_spectra
+
+    rows = []
+    for entry, methods in cfg.spectrum_runs:
+        case = load(entry)
+        for method in methods:
+            t0 = time.perf_counter()
+            try:
+                r = run_spectra(case, method, cfg.spectrum_every, cfg.spectrum_last)
+            except Exception as e:  # a study records failures instead of stopping
+                log.exception("spectrum: %s run raised", method)
+                r = dict(method=method, status="error", reason=_first_line(e), rows=[],
+                         wall=time.perf_counter() - t0)
+            rows.append(dict(case=entry[0], overrides=list(entry[1]), **r))
+    return rows
+
+
 # ----------------------------------------------------------------- figures
 
 def _figures(out: Path, res: dict) -> dict[str, str]:
@@ -525,6 +556,25 @@ def _figures(out: Path, res: dict) -> dict[str, str]:
            ylabel="failed return mappings (%)")
     ax.legend(fontsize=7)
     save(fig, "material.png")
+
+    # 7 spectrum
+    runs = [r for r in res.get("spectrum", []) if r["rows"]]
+    if runs:
+        fig, axes = plt.subplots(1, 3, figsize=(12, 3.6))
+        for r, mk in zip(runs, "osd^v<>"):
+            t = [x["t"] for x in r["rows"]]
+            lab = f"{r['case'].removesuffix('.toml')} {r['method'].upper()} ({r['status']})"
+            axes[0].semilogy(t, [x["min_abs_ratio"] for x in r["rows"]], marker=mk, label=lab)
+            axes[1].plot(t, [x["negative_real"] for x in r["rows"]], marker=mk, label=lab)
+            axes[2].plot(t, [x["sym_negative"] for x in r["rows"]], marker=mk, label=lab)
+        axes[0].set(xlabel="t", ylabel="min |λ| / that of the first sample",
+                    title="a limit point drives this to 0")
+        axes[1].set(xlabel="t", ylabel="eigenvalues with Re λ < 0",
+                    title="stability of the equilibrium")
+        axes[2].set(xlabel="t", ylabel="negative eigenvalues of (K + Kᵀ)/2",
+                    title="Hill's uniqueness condition")
+        axes[2].legend(fontsize=7)
+        save(fig, "spectrum.png")
     return figs
 
 
@@ -611,6 +661,30 @@ def write_report(out: Path, res: dict, figs: dict, cfg: StabilityConfig, wall: f
                   r["failed"], 100 * r["rate"], r["err_median"], r["err_max"], r["wall"]]
                  for r in res["material"]])
     L += [f"![material]({figs['material']})", ""]
+
+    L += ["## 7. The spectrum of the converged tangent", "",
+          "Dense eigenvalues of the free tangent K_ff at the converged state "
+          f"(`Solver.committed_stiffness`) at every {cfg.spectrum_every}th step and at "
+          f"each of the last {cfg.spectrum_last} (`compare/spectrum.py`). Eigenvalues "
+          "in units of the mean |K_ii| of the same matrix; min |λ| also relative to the "
+          "first sampled step's. A limit point of the path in t drives min |λ| to 0 "
+          "(a path-following method would pass it); eigenvalues with Re λ < 0 mean an "
+          "unstable equilibrium, and negative eigenvalues of the symmetric part a failed "
+          "uniqueness (Hill) condition.", ""]
+    runs = res.get("spectrum", [])
+    L += table(["case", "method", "status", "t reached", "steps", "run (s)", "spectra (s)",
+                 "reason"],
+                [[r["case"] + "".join(f" {o}" for o in r["overrides"]), r["method"].upper(),
+                  r["status"], r.get("t"), r.get("steps"), r.get("wall"),
+                  r.get("spectra_wall"), _short(r["reason"], 120)] for r in runs])
+    L += table(["case", "method", "step", "t", "force (N)", "lost ellipticity", "n",
+                 "min abs λ", "/ first", "Re λ < 0", "min Re λ", "sym < 0", "min sym"],
+                [[r["case"], r["method"].upper(), x["step"], x["t"], x["force"],
+                  x["lost_ellipticity"], x["n"], x["min_abs"], x["min_abs_ratio"],
+                  x["negative_real"], x["min_real"], x["sym_negative"], x["sym_min"]]
+                 for r in runs for x in r["rows"]])
+    if "spectrum" in figs:
+        L += [f"![spectrum]({figs['spectrum']})", ""]
     path = out / "STABILITY.md"
     path.write_text("\n".join(L))
     return path
@@ -637,7 +711,7 @@ def _code_version() -> str:
 
 STUDIES = (("steps", study_steps), ("penalty", study_penalties), ("support", study_support),
            ("plateau", study_plateau), ("extreme", study_extreme),
-           ("material", study_material))
+           ("material", study_material), ("spectrum", study_spectrum))
 
 
 def main(out: Path | None = None, config: StabilityConfig | None = None) -> int:

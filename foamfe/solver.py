@@ -604,6 +604,17 @@ class Solver:
             self._ellipticity = ellipticity(self.committed_tangent())
         return self._ellipticity
 
+    def committed_stiffness(self) -> sp.csr_matrix:
+        """Free block :math:`K_{ff}` of the quasi-static tangent at the last converged
+        state: :meth:`committed_tangent` with each boundary term's derivative at (u, t)
+        and its committed history. Friction there is at a zero increment, so its points
+        contribute their stick stiffness; the pseudo-viscous term is left out. For
+        studies of the discrete problem's stability (``compare.spectrum``)."""
+        _, matrices = self._boundary_terms(self.u, self.t)
+        self.rollback()  # evaluating left trial values in the terms
+        K = self.assembly.matrix({"volume": self.committed_tangent(), **matrices})
+        return self._free_part(K)
+
     # --- restart --------------------------------------------------------------------
     def checkpoint(self) -> dict:
         """Everything needed to resume from the last converged step."""

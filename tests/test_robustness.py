@@ -371,9 +371,9 @@ def test_stability_smoke(tmp_path):
     assert main(tmp_path, cfg) == 0
     text = (tmp_path / "STABILITY.md").read_text()
     for heading in ("Load-step size", "Penalty sensitivity", "support factor", "Plateau",
-                    "Extreme compression", "random large increments"):
+                    "Extreme compression", "random large increments", "spectrum of the"):
         assert heading in text
-    for fig in ("steps", "penalty", "support", "compression", "material"):
+    for fig in ("steps", "penalty", "support", "compression", "material", "spectrum"):
         assert (tmp_path / f"{fig}.png").stat().st_size > 1000
     res = json.loads((tmp_path / "stability.json").read_text(),
                      parse_constant=lambda c: pytest.fail(f"{c} in stability.json"))
@@ -393,6 +393,15 @@ def test_stability_smoke(tmp_path):
     assert len(auto) == 2 and all(r["change"] == 0.0 for r in auto)
     assert all(r["status"] == "finished" for r in res["penalty"])
     assert all(r["points"] == cfg.fuzz_points for r in res["material"])
+    # spectra at the sampled steps (every 2nd, and the last); homogeneous compression
+    # with hardening stays a stable equilibrium for both methods
+    assert [r["method"] for r in res["spectrum"]] == ["fem", "efg"]
+    for r in res["spectrum"]:
+        n = r["steps"]
+        assert r["status"] == "finished" and n >= 3
+        assert [x["step"] for x in r["rows"]] == sorted({*range(2, n + 1, 2), n})
+        assert all(x["negative_real"] == 0 and x["min_abs"] > 0 for x in r["rows"])
+        assert r["rows"][0]["min_abs_ratio"] == 1.0
 
 
 def test_stability_figures_when_every_penalty_comparison_failed(tmp_path):
