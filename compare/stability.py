@@ -72,7 +72,7 @@ class StabilityConfig:
     fuzz_substeps: tuple = ((), (4,), (4, 16), (4, 16, 64))
     # the default meshes, where the runs stop (coarser ones carry them to the end)
     spectrum_runs: tuple = ((("cone_slice.toml", ()), ("fem", "efg")),
-                            (("indentation.toml", ()), ("fem",)))
+                            (("indentation.toml", ()), ("fem", "efg")))
     spectrum_every: int = 10      # a spectrum at every 10th converged step
     spectrum_last: int = 6        # and at each of the last 6
     methods: tuple = METHODS
