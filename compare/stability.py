@@ -24,6 +24,7 @@ reason and goes on.
 
 from __future__ import annotations
 
+import itertools
 import json
 import logging
 import math
@@ -72,7 +73,10 @@ class StabilityConfig:
     fuzz_substeps: tuple = ((), (4,), (4, 16), (4, 16, 64))
     # the default meshes, where the runs stop (coarser ones carry them to the end)
     spectrum_runs: tuple = ((("cone_slice.toml", ()), ("fem", "efg")),
-                            (("indentation.toml", ()), ("fem", "efg")))
+                            (("indentation.toml", ()), ("fem", "efg")),
+                            # where FEM runs to the end: is its tangent stable there?
+                            (("cone_slice.toml", ("material.k_t=0.5",)), ("fem",)),
+                            (("indentation.toml", ("material.k_t=0.5",)), ("fem",)))
     spectrum_every: int = 10      # a spectrum at every 10th converged step
     spectrum_last: int = 6        # and at each of the last 6
     methods: tuple = METHODS
@@ -561,9 +565,10 @@ def _figures(out: Path, res: dict) -> dict[str, str]:
     runs = [r for r in res.get("spectrum", []) if r["rows"]]
     if runs:
         fig, axes = plt.subplots(1, 3, figsize=(12, 3.6))
-        for r, mk in zip(runs, "osd^v<>"):
+        for r, mk in zip(runs, itertools.cycle("osd^v<>")):
             t = [x["t"] for x in r["rows"]]
-            lab = f"{r['case'].removesuffix('.toml')} {r['method'].upper()} ({r['status']})"
+            name = " ".join([r["case"].removesuffix(".toml"), *r["overrides"]])
+            lab = f"{name} {r['method'].upper()} ({r['status']})"
             axes[0].semilogy(t, [x["min_abs_ratio"] for x in r["rows"]], marker=mk, label=lab)
             axes[1].plot(t, [x["negative_real"] for x in r["rows"]], marker=mk, label=lab)
             axes[2].plot(t, [x["sym_negative"] for x in r["rows"]], marker=mk, label=lab)
@@ -663,14 +668,17 @@ def write_report(out: Path, res: dict, figs: dict, cfg: StabilityConfig, wall: f
     L += [f"![material]({figs['material']})", ""]
 
     L += ["## 7. The spectrum of the converged tangent", "",
-          "Dense eigenvalues of the free tangent K_ff at the converged state "
-          f"(`Solver.committed_stiffness`) at every {cfg.spectrum_every}th step and at "
-          f"each of the last {cfg.spectrum_last} (`compare/spectrum.py`). Eigenvalues "
-          "in units of the mean |K_ii| of the same matrix; min |λ| also relative to the "
-          "first sampled step's. A limit point of the path in t drives min |λ| to 0 "
-          "(a path-following method would pass it); eigenvalues with Re λ < 0 mean an "
-          "unstable equilibrium, and negative eigenvalues of the symmetric part a failed "
-          "uniqueness (Hill) condition.", ""]
+          "Dense eigenvalues λ of K φ = λ M φ, with K_ff Newton's tangent at the converged "
+          "iterate (`Solver.committed_stiffness`) and M the consistent mass of unit "
+          f"density on the same DOFs, at the steps that are multiples of "
+          f"{cfg.spectrum_every} and at each of the last {cfg.spectrum_last} "
+          "(`compare/spectrum.py`). λ in MPa/mm² (ω² for a density of 1); min |λ| also "
+          "relative to the first sampled step's. A limit point of the path in t drives "
+          "min |λ| to 0 (a path-following method would pass it); eigenvalues with "
+          "Re λ < 0 mean an unstable equilibrium (a real one: divergence; a complex pair: "
+          "flutter), and negative eigenvalues of the symmetric part a failed uniqueness "
+          "(Hill) condition. The smallest |λ| may belong to a local mode that does not "
+          "change (EFG), so the counts are the indicators to compare.", ""]
     runs = res.get("spectrum", [])
     L += table(["case", "method", "status", "t reached", "steps", "run (s)", "spectra (s)",
                  "reason"],
@@ -678,11 +686,12 @@ def write_report(out: Path, res: dict, figs: dict, cfg: StabilityConfig, wall: f
                   r["status"], r.get("t"), r.get("steps"), r.get("wall"),
                   r.get("spectra_wall"), _short(r["reason"], 120)] for r in runs])
     L += table(["case", "method", "step", "t", "force (N)", "lost ellipticity", "n",
-                 "min abs λ", "/ first", "Re λ < 0", "min Re λ", "sym < 0", "min sym"],
-                [[r["case"], r["method"].upper(), x["step"], x["t"], x["force"],
-                  x["lost_ellipticity"], x["n"], x["min_abs"], x["min_abs_ratio"],
-                  x["negative_real"], x["min_real"], x["sym_negative"], x["sym_min"]]
-                 for r in runs for x in r["rows"]])
+                 "min abs λ", "/ first", "Re λ < 0", "min Re λ", "its abs Im λ", "sym < 0",
+                 "min sym"],
+                [[r["case"] + "".join(f" {o}" for o in r["overrides"]), r["method"].upper(),
+                  x["step"], x["t"], x["force"], x["lost_ellipticity"], x["n"], x["min_abs"],
+                  x["min_abs_ratio"], x["negative_real"], x["min_real"], x["min_real_imag"],
+                  x["sym_negative"], x["sym_min"]] for r in runs for x in r["rows"]])
     if "spectrum" in figs:
         L += [f"![spectrum]({figs['spectrum']})", ""]
     path = out / "STABILITY.md"
@@ -702,7 +711,7 @@ def _code_version() -> str:
                                timeout=10).stdout.split("\n")
     except (OSError, subprocess.SubprocessError):
         return "unknown (no git)"
-    changed = [line[3:] for line in dirty if line.startswith(" M") or line.startswith("M")]
+    changed = [line[3:] for line in dirty if line.strip()]  # modified, added, untracked
     return f"commit {head or 'unknown'}" + (f", with uncommitted changes in "
                                             f"{', '.join(changed)}" if changed else "")
 

@@ -161,6 +161,8 @@ class Solver:
         self.state: MaterialState = problem.material.initial_state(disc.volume.size)
         self.f_int = np.zeros(self.ndofs)
         self.tangent: np.ndarray | None = None  # material dP/dF of the last converged step
+        # the tangent of the last converged iterate, assembled on demand (Newton's own K)
+        self._iterate_tangent = self._committed_K = None
         # plastic multipliers of the last converged step, and of the last evaluation: the
         # start of the material's local solves (over whole FEM runs 4.6 evaluations per
         # plastic point without them, 3.1-3.4 with them; returnmap.solve_local)
@@ -363,6 +365,7 @@ class Solver:
             if not np.isfinite(rn):
                 raise StepFailed("the residual is not finite")
             if rn <= s.tol * ref:
+                self._iterate_tangent = K
                 return u, upd, f_int, it, residuals
             if it == s.max_iter:
                 break
@@ -373,12 +376,13 @@ class Solver:
             if residuals[-1] < 0.5 * best:
                 best, best_it = residuals[-1], it
             if residuals[-1] <= min(residuals):
-                kept = (u, upd, f_int, residuals[-1])
+                kept = (u, upd, f_int, residuals[-1], K)
             if it - best_it >= s.stall_iterations:
                 if kept[3] <= s.stall_tol_factor * s.tol:
                     log.info("    Newton stagnated; accepting the best iterate, |R|/ref = "
                              "%.3g <= %g tol (stall_tol_factor)", kept[3], s.stall_tol_factor)
                     residuals.append(kept[3])
+                    self._iterate_tangent = kept[4]
                     return kept[0], kept[1], kept[2], it, residuals
                 text, where = self._largest_residual(R)
                 raise StepFailed(f"Newton stagnated at |R|/ref = {residuals[-1]:.3g} "
@@ -508,6 +512,7 @@ class Solver:
         self.u = u
         self.state, self.multiplier = upd.state, upd.multiplier
         self.tangent, self._ellipticity = upd.A, None
+        self._committed_K = self._iterate_tangent
         self.f_int = f_int
         for term in self.problem.terms:
             term.commit()
@@ -605,11 +610,19 @@ class Solver:
         return self._ellipticity
 
     def committed_stiffness(self) -> sp.csr_matrix:
-        """Free block :math:`K_{ff}` of the quasi-static tangent at the last converged
-        state: :meth:`committed_tangent` with each boundary term's derivative at (u, t)
-        and its committed history. Friction there is at a zero increment, so its points
-        contribute their stick stiffness; the pseudo-viscous term is left out. For
-        studies of the discrete problem's stability (``compare.spectrum``)."""
+        """Free block :math:`K_{ff}` of the tangent at the last converged state, for
+        studies of the discrete problem's stability (``compare.spectrum``).
+
+        It is Newton's own tangent at the converged iterate (the material's algorithmic
+        tangent, contact and friction as that iterate saw them, before the step's last
+        multiplier update; with the pseudo-viscous c/dt when stabilized), assembled on
+        demand: call it before the next step starts. Before the first step, or after a
+        restart, it is assembled from :meth:`committed_tangent` and each boundary term
+        at (u, t) with its committed history (friction at a zero increment: its stick
+        stiffness).
+        """
+        if self._committed_K is not None:
+            return self._free_part(self._committed_K())
         _, matrices = self._boundary_terms(self.u, self.t)
         self.rollback()  # evaluating left trial values in the terms
         K = self.assembly.matrix({"volume": self.committed_tangent(), **matrices})
@@ -650,7 +663,7 @@ class Solver:
             self.linear.stats[k] = int(data.get(f"linear:{k}", 0))
         self.state = type(self.state)(**{k: np.array(data[f"state.{k}"])
                                          for k in vars(self.state)})
-        self.tangent = self._ellipticity = None
+        self.tangent = self._ellipticity = self._committed_K = None
         self.multiplier = np.array(data["multiplier"]) if "multiplier" in data else None
         for term in self.problem.terms:
             prefix = f"{term.name}."
