@@ -88,9 +88,9 @@ def spectrum(K: sp.spmatrix | np.ndarray, M: np.ndarray) -> dict:
     -------
     dict
         n; min_abs = min |λ|; negative_real = #{Re λ < 0}; min_real, min_real_imag =
-        real and imaginary part of the λ with the smallest real part; sym_negative and
-        sym_min: the count of negative eigenvalues of the symmetric part of
-        :math:`L^{-1} K L^{-T}` and the smallest of them.
+        the real part and the modulus of the imaginary part of the λ with the smallest
+        real part; sym_negative and sym_min: the count of negative eigenvalues of the
+        symmetric part of :math:`L^{-1} K L^{-T}` and the smallest of them.
     """
     A = K.toarray() if sp.issparse(K) else np.asarray(K, dtype=float)
     if A.ndim != 2 or A.shape[0] != A.shape[1] or np.shape(M) != A.shape:
