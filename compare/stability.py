@@ -437,6 +437,11 @@ def study_spectrum(cfg: StabilityConfig) -> list[dict]:
     return rows
 
 
+def _run_name(r: dict) -> str:
+    """'case.toml override ...' of a spectrum run."""
+    return " ".join([r["case"], *r["overrides"]])
+
+
 # ----------------------------------------------------------------- figures
 
 def _figures(out: Path, res: dict) -> dict[str, str]:
@@ -567,8 +572,7 @@ def _figures(out: Path, res: dict) -> dict[str, str]:
         fig, axes = plt.subplots(1, 3, figsize=(12, 3.6))
         for r, mk in zip(runs, itertools.cycle("osd^v<>")):
             t = [x["t"] for x in r["rows"]]
-            name = " ".join([r["case"].removesuffix(".toml"), *r["overrides"]])
-            lab = f"{name} {r['method'].upper()} ({r['status']})"
+            lab = f"{_run_name(r).replace('.toml', '')} {r['method'].upper()} ({r['status']})"
             axes[0].semilogy(t, [x["min_abs_ratio"] for x in r["rows"]], marker=mk, label=lab)
             axes[1].plot(t, [x["negative_real"] for x in r["rows"]], marker=mk, label=lab)
             axes[2].plot(t, [x["sym_negative"] for x in r["rows"]], marker=mk, label=lab)
@@ -670,7 +674,7 @@ def write_report(out: Path, res: dict, figs: dict, cfg: StabilityConfig, wall: f
     L += ["## 7. The spectrum of the converged tangent", "",
           "Dense eigenvalues λ of K φ = λ M φ, with K_ff Newton's tangent at the converged "
           "iterate (`Solver.committed_stiffness`) and M the consistent mass of unit "
-          f"density on the same DOFs, at the steps that are multiples of "
+          "density on the same DOFs, at the steps that are multiples of "
           f"{cfg.spectrum_every} and at each of the last {cfg.spectrum_last} "
           "(`compare/spectrum.py`). λ in MPa/mm² (ω² for a density of 1); min |λ| also "
           "relative to the first sampled step's. A limit point of the path in t drives "
@@ -682,13 +686,13 @@ def write_report(out: Path, res: dict, figs: dict, cfg: StabilityConfig, wall: f
     runs = res.get("spectrum", [])
     L += table(["case", "method", "status", "t reached", "steps", "run (s)", "spectra (s)",
                  "reason"],
-                [[r["case"] + "".join(f" {o}" for o in r["overrides"]), r["method"].upper(),
+                [[_run_name(r), r["method"].upper(),
                   r["status"], r.get("t"), r.get("steps"), r.get("wall"),
                   r.get("spectra_wall"), _short(r["reason"], 120)] for r in runs])
     L += table(["case", "method", "step", "t", "force (N)", "lost ellipticity", "n",
                  "min abs λ", "/ first", "Re λ < 0", "min Re λ", "its abs Im λ", "sym < 0",
                  "min sym"],
-                [[r["case"] + "".join(f" {o}" for o in r["overrides"]), r["method"].upper(),
+                [[_run_name(r), r["method"].upper(),
                   x["step"], x["t"], x["force"], x["lost_ellipticity"], x["n"], x["min_abs"],
                   x["min_abs_ratio"], x["negative_real"], x["min_real"], x["min_real_imag"],
                   x["sym_negative"], x["sym_min"]] for r in runs for x in r["rows"]])
