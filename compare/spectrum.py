@@ -32,8 +32,8 @@ iterate):
   ``sym_min``, the smallest (of :math:`L^{-1} K L^{-T}`);
 - ``lost_ellipticity``: points of the state whose tangent has lost ellipticity.
 
-The smallest |λ| can belong to a local soft mode that does not change along the run (on
-EFG's indentation 98 % of its eigenvector sits on 10 DOFs); the counts of unstable
+The smallest |λ| can belong to a global mode that the localizing zone does not move (on
+the indentation 7.0–7.2e-3 MPa/mm² in every run, FEM and EFG); the counts of unstable
 eigenvalues are the indicators to compare.
 """
 

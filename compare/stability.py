@@ -681,8 +681,8 @@ def write_report(out: Path, res: dict, figs: dict, cfg: StabilityConfig, wall: f
           "min |λ| to 0 (a path-following method would pass it); eigenvalues with "
           "Re λ < 0 mean an unstable equilibrium (a real one: divergence; a complex pair: "
           "flutter), and negative eigenvalues of the symmetric part a failed uniqueness "
-          "(Hill) condition. The smallest |λ| may belong to a local mode that does not "
-          "change (EFG), so the counts are the indicators to compare.", ""]
+          "(Hill) condition. The smallest |λ| may belong to a global mode that the "
+          "localizing zone does not move, so the counts are the indicators to compare.", ""]
     runs = res.get("spectrum", [])
     L += table(["case", "method", "status", "t reached", "steps", "run (s)", "spectra (s)",
                  "reason"],
