@@ -571,8 +571,8 @@ class Solver:
             self.history.append(rec)
             log.info("step %4d  t=%.5f  dt=%.3g  it=%2d  |R|/ref: %s", rec.step, t_new, dt, its,
                      " ".join(f"{r:.1e}" for r in res))
-            if callback:
-                callback(rec)
+            # the next step's controls before the callback, whose checkpoint must hold
+            # them for a restart to take the same steps
             self._adapt_stabilization(easy=its <= s.easy_iterations)
             if s.adaptive and dt < planned:
                 # shortened to land on an output time: the next step resumes the planned
@@ -583,6 +583,8 @@ class Solver:
                 self.dt = dt * s.growth
             elif s.adaptive:
                 self.dt = dt
+            if callback:
+                callback(rec)
         return "finished", "reached t = 1"
 
     def rollback(self) -> None:

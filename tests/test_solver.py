@@ -133,6 +133,42 @@ def test_a_restart_from_a_checkpoint_continues_the_same_run():
     assert resumed.linear.stats == whole.linear.stats
 
 
+def test_a_restart_of_an_adaptive_run_takes_the_same_steps():
+    """The checkpoint that a step's callback takes (as ``compare.run`` writes it) holds
+    the next step's increment: a run interrupted there and resumed takes the same
+    increments as the whole run (it took the last step's, 1.5 times smaller, before)."""
+    def adaptive():
+        case = load_case(CASE, overrides=["loading.steps=40", "loading.outputs=2",
+                                          "solver.tol=1e-9", "contact.tol_gap=1e-7"])
+        return Solver(build_problem(case, fem_discretization(build_mesh(case)),
+                                    build_material(case)), solver_settings(case))
+
+    whole = adaptive()
+    _forces(whole)
+    grown = [i for i in range(1, len(whole.history))
+             if whole.history[i].dt > whole.history[i - 1].dt * 1.01]
+    assert grown and grown[0] < len(whole.history) - 1
+    stop = grown[0]   # the step after this one's callback is a grown one
+
+    class Stop(Exception):
+        pass
+
+    def callback(rec):
+        if rec.step == stop:
+            saved.update({k: np.array(v) for k, v in first.checkpoint().items()})
+            raise Stop
+
+    saved: dict = {}
+    first = adaptive()
+    with pytest.raises(Stop):
+        first.run(callback)
+    resumed = adaptive()
+    resumed.restore(saved)
+    _forces(resumed)
+    assert [r.dt for r in resumed.history] == pytest.approx(
+        [r.dt for r in whole.history[stop:]], rel=1e-12)
+
+
 def test_the_timings_split_the_run_without_counting_twice():
     """Every timed part of a contact run takes time, together less than the run; a part
     timed inside another, which would count twice, is refused."""
