@@ -148,7 +148,7 @@ def _term_monitor(term, values: np.ndarray | None):
 
     def monitor(solver):
         f = term.reaction()
-        if d is None:  # pressure: the resultant normal force magnitude
-            return solver.t, float(np.linalg.norm(f))
+        if d is None:  # pressure: the edge's mean motion along it, the resultant's size
+            return term.displacement(solver.u), float(np.linalg.norm(f))
         return solver.t * float(np.linalg.norm(values)), float(f @ d)
     return monitor

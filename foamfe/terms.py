@@ -142,6 +142,7 @@ class PressureTerm:
         self.operator = PointOperator(with_weight(points, ds), D)
         self.R = points.R
         self.T = T
+        self.normal = points.normal
         self.pressure = float(pressure)
         self.ds = ds
         self._force = np.zeros(2)
@@ -174,3 +175,14 @@ class PressureTerm:
 
     def reaction(self) -> np.ndarray:
         return self._force
+
+    def displacement(self, u: np.ndarray) -> float:
+        r"""The edge's mean displacement along the pressure (into the body, mm),
+
+        .. math:: \bar d = -\frac{\sum_p w_p R_p\, n_p \cdot u_h(x_p)}{\sum_p w_p R_p}
+
+        with w the edge weights and n the outward reference normal: the motion that,
+        times the resultant force, is the work of a uniform pressure to first order."""
+        y = self.operator.apply(u)
+        w = self.R * self.ds
+        return float(-np.einsum("pi,pi->p", y[:, :2], self.normal) @ w / w.sum())

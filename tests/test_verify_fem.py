@@ -200,6 +200,24 @@ def test_lame_wall_displacement_on_coarse_mesh(lame_sequence):
     assert wall <= 2e-3, f"u_r at the walls off by {wall:.3g}"
 
 
+def test_the_curve_of_a_pressure_is_its_edges_motion_and_resultant():
+    """curve.csv's displacement of a pressure-loaded case is the loaded edge's motion
+    along the pressure (mm, INTERFACE.md), here the inner wall's uniform u_r, and the
+    force the pressure's resultant p 2 pi r H on the current wall (it was t, not mm)."""
+    case = load_case(VERIFY / "lame_tube.toml")
+    mesh = build_mesh(case)
+    solver = Solver(build_problem(case, fem_discretization(mesh), build_material(case)),
+                    solver_settings(case))
+    assert solver.run()[0] == "finished"
+    a, H = case.geometry.inner_radius, case.geometry.height
+    p = next(b.pressure for b in case.boundary if b.pressure is not None)
+    u_r = solver.u.reshape(-1, 2)[np.isclose(mesh.nodes[:, 0], a), 0]
+    assert np.ptp(u_r) <= 2e-4 * u_r.mean()                  # plane strain: uniform
+    last = solver.history[-1]
+    assert u_r.min() <= last.displacement <= u_r.max()
+    assert last.force == pytest.approx(p * 2 * np.pi * (a + u_r.mean()) * H, rel=1e-9)
+
+
 def test_lame_convergence_rates(lame_sequence):
     err = np.array(lame_sequence)
     rates = np.log2(err[:-1] / err[1:])  # columns: wall, L2, energy
