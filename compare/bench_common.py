@@ -21,23 +21,12 @@ def case_path(name: str) -> Path:
 
 
 def load(name: str, overrides: list[str] | None = None):
-    """The validated case ``cases/<name>.toml`` with ``--set``-style overrides.
+    """The validated case ``cases/<name>.toml`` with ``--set``-style overrides
+    (:func:`foamfe.case.load_case`: ``mesh.size`` replaces ``mesh.divisions`` and vice
+    versa)."""
+    from foamfe.case import load_case
 
-    An override of ``mesh.size`` or ``mesh.divisions`` replaces the other one (a case
-    file gives exactly one of them).
-    """
-    from foamfe.compat import tomllib
-
-    from foamfe.case import apply_override, parse_case
-
-    path = case_path(name)
-    raw = tomllib.loads(path.read_text(encoding="utf-8"))
-    for item in overrides or []:
-        key = item.partition("=")[0].strip()
-        if key in ("mesh.size", "mesh.divisions"):
-            raw.setdefault("mesh", {}).pop("divisions" if key == "mesh.size" else "size", None)
-        apply_override(raw, item, str(path))
-    return parse_case(raw, source=str(path), base_dir=path.parent)
+    return load_case(case_path(name), overrides or [])
 
 
 def cylinder_divisions(dofs: int, aspect: float = 2.0) -> tuple[int, int]:

@@ -47,8 +47,6 @@ COLUMNS = ("method", "status", "reason", "dofs", "steps", "newton_iterations", "
 #: the one status that counts as done. A row's status is a run.json one (finished,
 #: stopped, interrupted), "failed" (an exception) or "rejected" (an invalid case).
 FINISHED = "finished"
-#: keys of which a case may give only one: setting one by --set/--vary drops the other
-EXCLUSIVE = {"mesh.size": "mesh.divisions", "mesh.divisions": "mesh.size"}
 
 
 # ---------------------------------------------------------------- the combinations
@@ -151,26 +149,18 @@ def case_from_text(text: str, overrides: list[str] | tuple[str, ...] = (),
                    source: str = "<string>", base_dir: str | Path | None = None):
     """Parse TOML ``text``, apply ``section.key=value`` overrides, validate.
 
-    As :func:`foamfe.case.load_case`, except that setting ``mesh.size`` drops the
-    case's ``mesh.divisions`` and vice versa (:data:`EXCLUSIVE`), so a mesh-size sweep
-    works on a case written with divisions. Raises :class:`~foamfe.case.CaseError`.
+    As :func:`foamfe.case.load_case` (setting ``mesh.size`` drops the case's
+    ``mesh.divisions`` and vice versa, so a mesh-size sweep works on a case written with
+    divisions). Raises :class:`~foamfe.case.CaseError`.
     """
-    from foamfe.case import CaseError, apply_override, parse_case
+    from foamfe.case import CaseError, apply_overrides, parse_case
 
     try:
         raw = tomllib.loads(text)
     except tomllib.TOMLDecodeError as e:
         raise CaseError(source, "syntax", f"invalid TOML: {e}", "TOML 1.0 syntax") from None
-    done = set()
-    for item in overrides:
-        key = ".".join(p.strip() for p in item.partition("=")[0].split("."))
-        other = EXCLUSIVE.get(key)
-        if other is not None:
-            section, _, name = other.partition(".")
-            if isinstance(raw.get(section), dict):
-                raw[section].pop(name, None)
-        done.add(apply_override(raw, item, source))
-    return parse_case(raw, source=source, base_dir=base_dir, _overridden=frozenset(done))
+    done = apply_overrides(raw, overrides, source)
+    return parse_case(raw, source=source, base_dir=base_dir, _overridden=done)
 
 
 def _read_curve_forces(path: Path) -> tuple[float | None, float | None]:

@@ -294,6 +294,8 @@ def test_loading_cross_checks():
     assert error_of(MINIMAL + "[loading]\ncutback = 1\n").field == "loading.cutback"
     assert error_of(MINIMAL + "[loading]\nmax_increment = 0\n").field == "loading.max_increment"
     assert error_of(MINIMAL + "[loading]\nmax_increment = 1e-7\n").field == "loading.min_step"
+    assert error_of(MINIMAL + "[loading]\nsteps = 5\nmax_steps = 10\noutputs = 11\n"
+                    ).field == "loading.outputs"
 
 
 def test_auto_or_number():
@@ -344,6 +346,24 @@ def test_overrides(tmp_path):
     assert e.value.field == "--set"
     with pytest.raises(CaseError) as e:
         load_case(src, ["mesh.size=fine"])
+    assert e.value.field == "mesh.size" and "--set" in str(e.value)
+    for bad in ("material.k_t=[1,", 'case.description="x', "mesh.size="):
+        with pytest.raises(CaseError) as e:
+            load_case(src, [bad])
+        assert "is not a TOML value" in str(e.value), bad
+    with pytest.raises(CaseError) as e:            # a section only --set names
+        load_case(src, ["foo.bar=1"])
+    assert e.value.field == "foo" and "set by --set" in str(e.value)
+
+
+def test_a_mesh_override_replaces_the_other_mesh_key():
+    src = ROOT / "cases" / "verify" / "lame_tube.toml"      # gives divisions
+    assert load_case(src, ["mesh.size=2"]).mesh.divisions is None
+    assert load_case(src, ["mesh.size=2"]).mesh.size == 2.0
+    sized = ROOT / "cases" / "uniaxial_compression.toml"    # gives size
+    assert load_case(sized, ["mesh.divisions=[2, 4]"]).mesh.size is None
+    with pytest.raises(CaseError) as e:                     # both from the command line
+        load_case(src, ["mesh.size=2", "mesh.divisions=[2, 4]"])
     assert e.value.field == "mesh.size" and "--set" in str(e.value)
 
 

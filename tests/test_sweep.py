@@ -70,8 +70,7 @@ def test_mesh_size_override_replaces_divisions():
     assert case.mesh.resolve(case.geometry) == (2, 4)  # radius 10, height 20
     back = case_from_text(text.replace("divisions = [3, 6]", "size = 5.0"), [], "x")
     assert case == back
-    with pytest.raises(CaseError):  # load_case itself refuses both
-        load_case(HOMOGENEOUS, ["mesh.size=5"])
+    assert load_case(HOMOGENEOUS, ["mesh.size=5"]).mesh == case.mesh  # the same rule
     with pytest.raises(CaseError) as e:
         case_from_text(text, ["mesh.size=-1"], "x")
     assert e.value.field == "mesh.size"

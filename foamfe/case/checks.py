@@ -210,7 +210,7 @@ class Context:
 
     def fail(self, field: str, message: str, allowed: str = "") -> CaseError:
         """The :class:`CaseError` for ``field`` (raise it at the call site)."""
-        if field in self.overridden:
+        if field in self.overridden or any(f.startswith(field + ".") for f in self.overridden):
             message += " (set by --set or --vary)"
         return CaseError(self.file, field, message, allowed)
 

@@ -48,11 +48,8 @@ def load_case(path: str | Path, overrides: list[str] | tuple[str, ...] = ()) -> 
     except (OSError, UnicodeDecodeError) as e:
         raise CaseError(path, "file", f"cannot read: {e}", "a readable UTF-8 TOML file") from None
     raw = _loads(text, str(path))
-    done = set()
-    for item in overrides:
-        done.add(apply_override(raw, item, str(path)))
-    return parse_case(raw, source=str(path), base_dir=path.resolve().parent,
-                      _overridden=frozenset(done))
+    done = apply_overrides(raw, overrides, str(path))
+    return parse_case(raw, source=str(path), base_dir=path.resolve().parent, _overridden=done)
 
 
 def _loads(text: str, source: str) -> dict:
@@ -73,6 +70,25 @@ def parse_value(text: str) -> Any:
         return tomllib.loads(f"v = {text}")["v"]
     except tomllib.TOMLDecodeError:
         return text
+
+
+#: keys of which a case gives exactly one: an override of one replaces the file's other
+EXCLUSIVE = {"mesh.size": "mesh.divisions", "mesh.divisions": "mesh.size"}
+
+
+def apply_overrides(raw: dict, overrides, source: str = "<command line>") -> frozenset[str]:
+    """Apply ``section.key=value`` overrides in order (:func:`apply_override`); one key
+    of an :data:`EXCLUSIVE` pair drops the case's other one, unless that is overridden
+    too (then the validation rejects the pair). Returns the dotted fields set."""
+    done: set[str] = set()
+    for item in overrides:
+        field = apply_override(raw, item, source)
+        other = EXCLUSIVE.get(field)
+        if other is not None and other not in done:
+            section, _, name = other.partition(".")
+            raw[section].pop(name, None)   # a table: the override just set a key in it
+        done.add(field)
+    return frozenset(done)
 
 
 def apply_override(raw: dict, item: str, source: str = "<command line>") -> str:
@@ -100,7 +116,11 @@ def apply_override(raw: dict, item: str, source: str = "<command line>") -> str:
             raise CaseError(source, here, f"--set {item!r}: {'.'.join(parts[:depth])} is "
                             "not a table", allowed)
         if last:
-            node[part] = parse_value(value.strip())
+            text = value.strip()
+            node[part] = parse_value(text)
+            if (not text or text[0] in "[{\"'") and node[part] == text:  # not TOML
+                raise CaseError(source, here, f"--set {item!r}: {text!r} is not a TOML "
+                                "value", "a TOML value: 1.25, true, \"auto\", [1, 2]")
         else:
             if isinstance(node, dict) and part not in node:
                 node[part] = {}
@@ -150,6 +170,9 @@ def parse_case(text_or_dict: str | dict, source: str = "<string>", *,
     if loading.max_steps < loading.steps:
         raise ctx.fail("loading.max_steps", f"{loading.max_steps} < steps = {loading.steps}",
                        "max_steps >= steps")
+    if loading.outputs > loading.max_steps:   # each output time ends a step
+        raise ctx.fail("loading.outputs", f"{loading.outputs} > max_steps = "
+                       f"{loading.max_steps}", "outputs <= max_steps")
     if loading.min_step > 1.0 / loading.steps:
         raise ctx.fail("loading.min_step", f"{loading.min_step:g} > 1/steps = "
                        f"{1.0 / loading.steps:g}", "min_step <= 1/steps")
@@ -197,6 +220,10 @@ def _mesh(ctx: Context, raw: Any, geometry: m.Geometry) -> m.MeshSpec:
         what = "both size and divisions given" if spec.size is not None else \
             "neither size nor divisions given"
         raise ctx.fail("mesh.size", what, "exactly one of size (mm > 0) or divisions [nr, nz]")
+    if spec.size is not None and spec.size > max(geometry.width, geometry.height):
+        nr, nz = spec.resolve(geometry)
+        log.warning("%s: mesh.size = %g mm exceeds the body (%g x %g mm): %d x %d cells",
+                    ctx.file, spec.size, geometry.width, geometry.height, nr, nz)
     dofs = spec.estimated_dofs(geometry)
     if dofs > spec.max_dofs:
         field = "mesh.size" if spec.size is not None else "mesh.divisions"
