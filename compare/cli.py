@@ -68,8 +68,9 @@ def _input_error(field: str, message: str, allowed: str = ""):
     return CaseError("<command line>", field, message, allowed)
 
 
-def _out_dir(args, case) -> Path:
-    return _writable(Path(args.out) if args.out else Path("results") / case.case.name)
+def _out_dir(args, case, suffix: str = "") -> Path:
+    """``--out``, or ``results/<case name><suffix>``, created."""
+    return _writable(Path(args.out) if args.out else Path("results") / f"{case.case.name}{suffix}")
 
 
 def _writable(out: Path | None, create: bool = True) -> Path | None:
@@ -190,15 +191,16 @@ def cmd_material(args) -> int:
     from compare.material_cmd import run_material
 
     try:
-        run_material(case, args.path, args.strain, steps=args.steps, out=_out_dir(args, case))
+        run_material(case, args.path, args.strain, steps=args.steps,
+                     out=_out_dir(args, case, "-material"))
     except RuntimeError as e:  # the material point failed along the path
         log.error("material path stopped: %s", e)
         return EXIT_STOPPED
     return EXIT_OK
 
 
-def build_parser() -> argparse.ArgumentParser:
-    """The argparse parser of ``python -m compare``."""
+def build_parser(prog: str = "python -m compare") -> argparse.ArgumentParser:
+    """The argparse parser of ``python -m compare`` (or of the ``foamfe`` script)."""
     common = argparse.ArgumentParser(add_help=False)
     common.add_argument("--quiet", action="store_true", help="log warnings only")
     sets = argparse.ArgumentParser(add_help=False)
@@ -206,7 +208,7 @@ def build_parser() -> argparse.ArgumentParser:
                       help="override a case value (TOML value; repeatable), e.g. "
                            "--set mesh.size=1.25 --set boundary.1.uz=-2")
 
-    parser = _Parser(prog="python -m compare",
+    parser = _Parser(prog=prog,
                      description="FEM and EFG on identical DOFs for crushable polymeric foams.")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
     sub.required = True
@@ -263,15 +265,35 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--strain", type=float, required=True,
                    help="final ln(lambda_z), ln(lambda) or shear gamma (negative = compression)")
     p.add_argument("--steps", type=int, default=100, help="increments (default 100)")
-    p.add_argument("--out", metavar="DIR", help="output directory (default results/<name>)")
+    p.add_argument("--out", metavar="DIR", help="output directory (default "
+                                                "results/<name>-material)")
     p.set_defaults(func=cmd_material)
     return parser
+
+
+def _attach_number(argv: list[str], option: str = "--strain") -> list[str]:
+    """``--strain -5e-2`` as ``--strain=-5e-2``: argparse reads a value after an option
+    as a number only in the forms -5 and -0.05, and takes -5e-2 for an option."""
+    out = []
+    for arg in argv:
+        if out and out[-1] == option and arg.startswith("-"):
+            try:
+                float(arg)
+            except ValueError:
+                pass
+            else:
+                out[-1] = f"{option}={arg}"
+                continue
+        out.append(arg)
+    return out
 
 
 def main(argv: list[str] | None = None) -> int:
     """Entry point; returns the exit status (never raises for invalid input)."""
     try:
-        args = build_parser().parse_args(argv)
+        script = argv is None and Path(sys.argv[0]).name == "foamfe"
+        parser = build_parser("foamfe" if script else "python -m compare")
+        args = parser.parse_args(_attach_number(sys.argv[1:] if argv is None else list(argv)))
     except SystemExit as e:  # --help (0) or a usage error (2)
         return int(e.code or 0) if not isinstance(e.code, str) else EXIT_INPUT
     configure_logging(getattr(args, "quiet", False))

@@ -566,8 +566,8 @@ def plot_contact_pressure(out: Path, runs: dict[str, MethodRun], case) -> Path |
 def plot_run(out: Path, fields: tuple[str, ...] = PLOT_FIELDS) -> list[Path]:
     """All figures of the run directory ``out``, then metrics.json and the report.
 
-    Each figure is independent: one that fails is logged (warning) and skipped, so a
-    finished run is never lost to a plotting problem; a damaged results file is invalid
+    Each figure is independent: one that fails is logged (warning) and skipped (and an
+    older file of it removed), so a finished run is never lost to a plotting problem; a damaged results file is invalid
     input (:class:`foamfe.case.CaseError`, raised). ``fields`` selects the
     deformed-shape figures (default: :data:`PLOT_FIELDS`). Returns the paths written.
     """
@@ -593,6 +593,13 @@ def plot_run(out: Path, fields: tuple[str, ...] = PLOT_FIELDS) -> list[Path]:
             log.debug("traceback", exc_info=True)
             continue
         written += [p for p in (res if isinstance(res, list) else [res]) if p is not None]
+    # a figure this pass did not draw (another case's, or one that failed now) would be
+    # stale, and the report embeds every figure it finds
+    drawn = {Path(p).name for p in written}
+    for old in sorted((out / "figures").glob("*.png")):
+        if old.name not in drawn:
+            log.info("removing %s: not drawn for these results", old)
+            old.unlink()
     try:
         from compare.metrics import write_metrics
         from compare.report import write_report

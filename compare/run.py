@@ -141,6 +141,18 @@ def node_fields(solver) -> dict[str, np.ndarray] | None:
     return None if t_N is None else {"t_N": t_N}
 
 
+def check_environment(case) -> None:
+    """Raise :class:`~foamfe.case.CaseError` for a case this machine cannot run: a
+    ``solver.linear_solver = "pardiso"`` without a pypardiso that loads."""
+    from foamfe.case import CaseError
+    from foamfe.linsolve import pardiso_available
+
+    if case.solver.linear_solver == "pardiso" and not pardiso_available():
+        raise CaseError(case.source, "solver.linear_solver", "'pardiso', but pypardiso is "
+                        "not installed here or does not load",
+                        "'auto' or 'superlu' (or pip install pypardiso)")
+
+
 def build_solver(case, method: str, mesh=None, disc=None):
     """The :class:`foamfe.solver.Solver` of ``case`` with ``method``: on ``disc`` if
     given, else on the discretization of ``mesh`` (default: the case's mesh)."""
@@ -148,6 +160,7 @@ def build_solver(case, method: str, mesh=None, disc=None):
     from foamfe.problem import build_problem, solver_settings
     from foamfe.solver import Solver
 
+    check_environment(case)
     if disc is None:
         disc = build_discretization(case, build_mesh(case) if mesh is None else mesh, method)
     return Solver(build_problem(case, disc, build_material(case)), solver_settings(case))
@@ -194,8 +207,8 @@ class _Recorder:
                         "linear_solver": solver.linear.kind, "kernels": kernels}
         t_out = time.perf_counter()
         self.writer.write_summary(self.summary)
-        if data is None:
-            self._snapshot()
+        if data is None and case.output.fields:
+            self._snapshot()   # t = 0, the reference configuration
         self.committed = _frozen(solver.checkpoint())  # the state of the last curve row
         self.output = time.perf_counter() - t_out     # seconds spent writing results
 
@@ -230,13 +243,13 @@ class _Recorder:
         self.summary.update(self._times(now))
 
     def finish(self, status: str, reason: str, kernels_compiled: int) -> None:
-        """The final summary; on any end but 'finished' the checkpoint to resume from
-        and a snapshot of the last converged state."""
+        """The final summary, the checkpoint of the last converged state and, on any end
+        but 'finished', its snapshot."""
         summary, solver = self.summary, self.solver
         summary.update(status=status, reason=reason, kernels_compiled=kernels_compiled,
                        **self._times(time.perf_counter()))
-        if status != "finished":   # the state to resume from, before anything else
-            self.writer.save_checkpoint({**self.committed, "wall_time": summary["wall_time"]})
+        # the state of the last row (to resume from, unless finished), before anything else
+        self.writer.save_checkpoint({**self.committed, "wall_time": summary["wall_time"]})
         at_last_row = float(self.committed["t"]) == solver.t  # not after a failed write
         try:
             if at_last_row:
@@ -253,9 +266,12 @@ class _Recorder:
 
 
 def run_method(case, method: str, mesh, out: Path, quiet: bool = False,
-               restart: Path | None = None) -> dict:
+               restart: Path | None = None, disc=None, disc_time: float = 0.0) -> dict:
     """Run one method; returns its run.json summary (status finished|stopped|interrupted|
     failed: an unexpected exception, logged with its traceback).
+
+    ``disc`` is the method's discretization of ``mesh`` if already built, in
+    ``disc_time`` seconds (counted in the set-up and wall times); else it is built here.
 
     With ``restart`` the solver resumes from ``DIR/<method>/checkpoint.npz`` (rows and
     snapshots after it are dropped); without a checkpoint the method starts afresh.
@@ -264,11 +280,11 @@ def run_method(case, method: str, mesh, out: Path, quiet: bool = False,
     """
     from foamfe.kernels import compiled_in_this_process
 
-    t0 = time.perf_counter()
+    t0 = time.perf_counter() - disc_time
     compiled0 = compiled_in_this_process()
     with SignalGuard() as guard:
         try:
-            solver = build_solver(case, method, mesh)
+            solver = build_solver(case, method, mesh, disc)
         except (KeyboardInterrupt, _Terminated) as err:
             name = _signal_name(err)
             log.warning("%s: %s while setting up; nothing written", method.upper(), name)
@@ -393,6 +409,14 @@ def _finished_summary(out: Path, method: str) -> dict | None:
     return summary if summary.get("status") == "finished" else None
 
 
+def _resume_hint(out: Path, methods) -> int:
+    """Say how to resume an interrupted run (the exit status 1 of a stop)."""
+    method = "" if list(methods) == list(METHODS) else f" --method {methods[0]}"
+    log.warning("resume with: python -m compare run %s --restart %s%s",
+                Path(out) / "case.toml", out, method)
+    return 1
+
+
 def run_case(case, methods=METHODS, out: Path | None = None, quiet: bool = False,
              restart: Path | None = None) -> int:
     """Run ``case`` with each method; exit status 0 (all finished) or 1 (stopped early,
@@ -405,25 +429,33 @@ def run_case(case, methods=METHODS, out: Path | None = None, quiet: bool = False
     text = case_to_toml(case)
     if restart is not None:
         check_restart_case(out, text)
-    else:
+    done = {m: _finished_summary(out, m) if restart is not None else None for m in methods}
+    # the last input checks come before anything is written or run: the machine's, and
+    # EFG's set-up (every point covered by enough nodes, well-conditioned moments)
+    check_environment(case)
+    mesh = build_mesh(case)
+    built = {}
+    if "efg" in methods and done["efg"] is None:
+        t = time.perf_counter()
+        built["efg"] = (build_discretization(case, mesh, "efg"), time.perf_counter() - t)
+    if restart is None:
         _drop_results_of_another_case(out, text)
     out.mkdir(parents=True, exist_ok=True)
     write_case_toml(out, text)
-    mesh = build_mesh(case)
     summaries = {}
     for method in methods:
-        done = _finished_summary(out, method) if restart is not None else None
-        if done is not None:
+        if done[method] is not None:
             log.info("%s: already finished in %s; kept", method.upper(), out)
-            summaries[method] = done
+            summaries[method] = done[method]
             continue
         try:
-            summaries[method] = run_method(case, method, mesh, out, quiet, restart)
+            summaries[method] = run_method(case, method, mesh, out, quiet, restart,
+                                           *built.pop(method, (None, 0.0)))
         except (KeyboardInterrupt, _Terminated):  # a signal just after the last write
             log.warning("%s: interrupted after its results were written", method.upper())
-            return 1
+            return _resume_hint(out, methods)
         if summaries[method]["status"] == "interrupted":
-            return 1
+            return _resume_hint(out, methods)
     from compare.plots import plot_run
     from foamfe.case import CaseError
     try:

@@ -89,8 +89,8 @@ def test_uniaxial_nu_p_zero_stress_is_the_hardening_curve(uniaxial):
 
 def test_hydrostatic_and_elastic_shear(tmp_path):
     out = tmp_path / "hyd"
-    assert cli.main(["material", str(UNIAXIAL), "--path", "hydrostatic", "--strain", "-0.3",
-                     "--steps", "60", "--out", str(out), "--quiet"]) == 0
+    assert cli.main(["material", str(UNIAXIAL), "--path", "hydrostatic", "--strain", "-3e-1",
+                     "--steps", "60", "--out", str(out), "--quiet"]) == 0   # -3e-1: a number
     d = read(out)
     assert np.allclose(d["stress"], -d["p"], rtol=1e-10, atol=1e-14)
     assert np.max(np.abs(d["q"])) <= 1e-9 * np.max(np.abs(d["p"]))

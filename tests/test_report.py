@@ -345,11 +345,19 @@ def test_stopped_early_run(tmp_path, case, disc):
 
 
 def test_revolved_view_failure_does_not_fail_the_run(both_dir, monkeypatch, caplog):
+    """...and leaves no older figure behind that the report would embed (a figure of
+    another case, or this one's from before)."""
+    (both_dir / "figures").mkdir(exist_ok=True)
+    for name in ("revolved.png", "of_another_case.png"):
+        (both_dir / "figures" / name).write_bytes(b"\x89PNG stale")
     monkeypatch.setitem(sys.modules, "pyvista", None)  # import pyvista -> ImportError
     with caplog.at_level(logging.WARNING):
         written = {p.name for p in plot_run(both_dir, fields=("q",))}
     assert "revolved.png" not in written and "curve.png" in written
     assert "report.html" in written
+    assert sorted(p.name for p in (both_dir / "figures").glob("*.png")) == sorted(
+        n for n in written if n.endswith(".png"))
+    assert "revolved.png" not in (both_dir / "report.md").read_text()
     assert any("revolved view skipped" in r.getMessage() for r in caplog.records)
 
 

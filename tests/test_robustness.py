@@ -23,8 +23,10 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 CASE = ROOT / "cases" / "verify" / "homogeneous_compression.toml"
-#: fixed steps, small checkpoint interval: long enough to be interrupted mid-run
-RESTART_SET = ["loading.adaptive=false", "loading.steps=30", "loading.outputs=5",
+#: adaptive steps growing from 0.001 to 0.04 (the first ten grow), a small checkpoint
+#: interval: long enough to be interrupted mid-run, where a restart must take the same
+#: grown increment as the run without the interruption
+RESTART_SET = ["loading.steps=1000", "loading.max_increment=0.04", "loading.outputs=5",
                "output.checkpoint_every=2"]
 
 
@@ -148,12 +150,12 @@ def test_no_converged_step_exit_1_and_clean_files(tmp_path):
     assert re.search(r"largest residual \S+ N in u_[rz] of node \d+ \(R = ", summary["reason"])
 
 
-@pytest.mark.parametrize("where,steps", [("solver", 3), ("writer", 3), ("fields", 6)])
+@pytest.mark.parametrize("where,steps", [("solver", 3), ("writer", 3), ("fields", 13)])
 def test_an_internal_error_keeps_the_results_and_says_failed(tmp_path, monkeypatch, where,
                                                              steps):
     """A defect that raises in the 4th step (in the solver's commit, or in writing its
     curve row), or in every field snapshot after the first (the one at t = 0; the next
-    is due at step 6), ends the run as "failed" with the error named; the converged
+    is due at step 13, t = 0.2), ends the run as "failed" with the error named; the converged
     steps written stay on disk, consistent, and the run resumes from them."""
     from foamfe.output import RunWriter
     from foamfe.solver import Solver
@@ -246,7 +248,7 @@ def test_sigterm_during_efg_then_restart_reproduces(tmp_path, reference):
     assert "Traceback" not in r.stderr
     check_consistent(out / "fem", "finished")
     summary, rows = check_consistent(out / "efg", "interrupted")
-    assert "SIGTERM" in summary["reason"] and 8 <= len(rows) < 30
+    assert "SIGTERM" in summary["reason"] and 8 <= len(rows) < len(reference["efg"])
     fem_before = (out / "fem" / "curve.csv").read_text()
 
     r = restart(out)
@@ -255,7 +257,6 @@ def test_sigterm_during_efg_then_restart_reproduces(tmp_path, reference):
     for method in ("fem", "efg"):
         summary, rows = check_consistent(out / method, "finished")
         assert_same_curve(rows, reference[method])
-    assert summary["steps"] == 30
 
 
 def test_sigint_during_fem_then_restart_reproduces(tmp_path, reference):
@@ -264,8 +265,10 @@ def test_sigint_during_fem_then_restart_reproduces(tmp_path, reference):
     r = interrupt(out, "fem", 5, signal.SIGINT)
     assert r.returncode == 1, r.stderr
     assert "Traceback" not in r.stderr
+    assert f"resume with: python -m compare run {out / 'case.toml'} --restart {out}\n" \
+        in r.stderr, r.stderr
     summary, rows = check_consistent(out / "fem", "interrupted")
-    assert "SIGINT" in summary["reason"] and 5 <= len(rows) < 30
+    assert "SIGINT" in summary["reason"] and 5 <= len(rows) < len(reference["fem"])
     assert not (out / "efg").exists()
 
     r = restart(out)
@@ -319,9 +322,14 @@ def test_results_directories_are_checked_before_use(tmp_path, capsys):
     assert run("--out", str(out), "--method", "efg", "--set", "material.sigma_c0=0.06",
                "--set", "efg.support_factor=2.0")[0] == 0
     assert (out / "fem" / "run.json").exists() and (out / "efg" / "run.json").exists()
-    # another case whose set-up fails still leaves no result of the old case behind
+    # a case that EFG's set-up rejects changes nothing, in the old case's directory or
+    # in a new one, also where FEM would have run first
+    before = sorted(p.relative_to(out) for p in out.rglob("*"))
     code, err = run("--out", str(out), "--method", "efg", "--set", "efg.support_factor=0.6")
-    assert code == 2 and not (out / "fem").exists() and not (out / "efg").exists()
+    assert code == 2 and "efg.support_factor" in err
+    assert sorted(p.relative_to(out) for p in out.rglob("*")) == before
+    code, err = run("--out", str(tmp_path / "new"), "--set", "efg.support_factor=0.6")
+    assert code == 2 and not any((tmp_path / "new").iterdir())   # made by the --out check
     assert run("--out", str(out), "--set", "material.sigma_c0=0.06",
                "--set", "efg.support_factor=2.0")[0] == 0
 
@@ -338,6 +346,30 @@ def test_results_directories_are_checked_before_use(tmp_path, capsys):
     (out / "fem" / "run.json").write_text('{"method": "fem", "sta')   # torn
     code, err = cli.main(["plot", str(out)]), capsys.readouterr().err
     assert code == 2 and err.count("\n") == 1 and "fem/run.json" in err, err
+
+
+def test_no_fields_means_no_snapshot_at_all(tmp_path):
+    """``[output] fields = false`` writes no snapshot, not even the one at t = 0."""
+    from compare import cli
+
+    out = tmp_path / "r"
+    assert cli.main(["run", str(CASE), "--quiet", "--method", "fem", "--out", str(out),
+                     "--set", "mesh.divisions=[2, 4]", "--set", "output.fields=false"]) == 0
+    assert (out / "fem" / "curve.csv").exists()
+    assert not (out / "fem" / "fields.pvd").exists() and not (out / "fem" / "fields").exists()
+
+
+def test_a_linear_solver_this_machine_lacks_is_invalid_input(tmp_path, capsys, monkeypatch):
+    import foamfe.linsolve
+    from compare import cli
+
+    monkeypatch.setattr(foamfe.linsolve, "pardiso_available", lambda: False)
+    out = tmp_path / "r"
+    code = cli.main(["run", str(CASE), "--quiet", "--out", str(out), "--set",
+                     'solver.linear_solver="pardiso"'])
+    err = capsys.readouterr().err
+    assert code == 2 and "solver.linear_solver" in err and "Traceback" not in err, err
+    assert not any(out.iterdir())
 
 
 def test_signal_guard_defers_inside_a_section():
