@@ -276,7 +276,8 @@ def _attach_number(argv: list[str], option: str = "--strain") -> list[str]:
     as a number only in the forms -5 and -0.05, and takes -5e-2 for an option."""
     out = []
     for arg in argv:
-        if out and out[-1] == option and arg.startswith("-"):
+        # argparse also takes an unambiguous prefix, e.g. --stra
+        if out and len(out[-1]) > 4 and option.startswith(out[-1]) and arg.startswith("-"):
             try:
                 float(arg)
             except ValueError:

@@ -243,13 +243,14 @@ class _Recorder:
         self.summary.update(self._times(now))
 
     def finish(self, status: str, reason: str, kernels_compiled: int) -> None:
-        """The final summary, the checkpoint of the last converged state and, on any end
-        but 'finished', its snapshot."""
+        """The final summary, the checkpoint of the last converged state (at a finish
+        only if ``checkpoint_every`` > 0) and, on any end but 'finished', its snapshot."""
         summary, solver = self.summary, self.solver
         summary.update(status=status, reason=reason, kernels_compiled=kernels_compiled,
                        **self._times(time.perf_counter()))
         # the state of the last row (to resume from, unless finished), before anything else
-        self.writer.save_checkpoint({**self.committed, "wall_time": summary["wall_time"]})
+        if status != "finished" or self.case.output.checkpoint_every:
+            self.writer.save_checkpoint({**self.committed, "wall_time": summary["wall_time"]})
         at_last_row = float(self.committed["t"]) == solver.t  # not after a failed write
         try:
             if at_last_row:
@@ -266,12 +267,13 @@ class _Recorder:
 
 
 def run_method(case, method: str, mesh, out: Path, quiet: bool = False,
-               restart: Path | None = None, disc=None, disc_time: float = 0.0) -> dict:
+               restart: Path | None = None, prebuilt: tuple | None = None) -> dict:
     """Run one method; returns its run.json summary (status finished|stopped|interrupted|
     failed: an unexpected exception, logged with its traceback).
 
-    ``disc`` is the method's discretization of ``mesh`` if already built, in
-    ``disc_time`` seconds (counted in the set-up and wall times); else it is built here.
+    ``prebuilt`` is (discretization of ``mesh``, seconds, numba kernels compiled) of a
+    discretization built beforehand (:func:`prebuild`), counted in the set-up and wall
+    times and the compiled kernels; without it the discretization is built here.
 
     With ``restart`` the solver resumes from ``DIR/<method>/checkpoint.npz`` (rows and
     snapshots after it are dropped); without a checkpoint the method starts afresh.
@@ -280,8 +282,9 @@ def run_method(case, method: str, mesh, out: Path, quiet: bool = False,
     """
     from foamfe.kernels import compiled_in_this_process
 
-    t0 = time.perf_counter() - disc_time
-    compiled0 = compiled_in_this_process()
+    disc, seconds, compiled = prebuilt or (None, 0.0, 0)
+    t0 = time.perf_counter() - seconds
+    compiled0 = compiled_in_this_process() - compiled
     with SignalGuard() as guard:
         try:
             solver = build_solver(case, method, mesh, disc)
@@ -409,6 +412,17 @@ def _finished_summary(out: Path, method: str) -> dict | None:
     return summary if summary.get("status") == "finished" else None
 
 
+def prebuild(case, mesh, method: str) -> tuple:
+    """(discretization, seconds, numba kernels compiled) of ``method`` on ``mesh``, built
+    under a :class:`SignalGuard` (SIGINT/SIGTERM raise; nothing is written)."""
+    from foamfe.kernels import compiled_in_this_process
+
+    t, compiled = time.perf_counter(), compiled_in_this_process()
+    with SignalGuard():
+        disc = build_discretization(case, mesh, method)
+    return disc, time.perf_counter() - t, compiled_in_this_process() - compiled
+
+
 def _resume_hint(out: Path, methods) -> int:
     """Say how to resume an interrupted run (the exit status 1 of a stop)."""
     method = "" if list(methods) == list(METHODS) else f" --method {methods[0]}"
@@ -436,8 +450,11 @@ def run_case(case, methods=METHODS, out: Path | None = None, quiet: bool = False
     mesh = build_mesh(case)
     built = {}
     if "efg" in methods and done["efg"] is None:
-        t = time.perf_counter()
-        built["efg"] = (build_discretization(case, mesh, "efg"), time.perf_counter() - t)
+        try:
+            built["efg"] = prebuild(case, mesh, "efg")
+        except (KeyboardInterrupt, _Terminated) as err:
+            log.warning("EFG: %s while setting up; nothing written", _signal_name(err))
+            return 1
     if restart is None:
         _drop_results_of_another_case(out, text)
     out.mkdir(parents=True, exist_ok=True)
@@ -450,7 +467,7 @@ def run_case(case, methods=METHODS, out: Path | None = None, quiet: bool = False
             continue
         try:
             summaries[method] = run_method(case, method, mesh, out, quiet, restart,
-                                           *built.pop(method, (None, 0.0)))
+                                           built.pop(method, None))
         except (KeyboardInterrupt, _Terminated):  # a signal just after the last write
             log.warning("%s: interrupted after its results were written", method.upper())
             return _resume_hint(out, methods)

@@ -133,3 +133,11 @@ def test_bench_part_selection_errors(tmp_path, capsys):
     (tmp_path / "bench.json").write_text('{"mode": "quick"}')
     assert cli.main(["bench", "--parts", "levers", "--update", "--out", str(tmp_path)]) == 2
     assert "quick run" in capsys.readouterr().err
+
+
+def test_a_negative_number_in_e_notation_is_the_strain_value():
+    assert cli._attach_number(["material", "c.toml", "--strain", "-5e-2", "--steps", "3"]) == \
+        ["material", "c.toml", "--strain=-5e-2", "--steps", "3"]
+    assert cli._attach_number(["--stra", "-1E-1"]) == ["--strain=-1E-1"]  # a prefix, too
+    assert cli._attach_number(["--strain", "-q"]) == ["--strain", "-q"]  # not a number
+    assert cli._attach_number(["--steps", "-1e1"]) == ["--steps", "-1e1"]

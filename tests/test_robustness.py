@@ -359,6 +359,29 @@ def test_no_fields_means_no_snapshot_at_all(tmp_path):
     assert not (out / "fem" / "fields.pvd").exists() and not (out / "fem" / "fields").exists()
 
 
+def test_the_up_front_efg_set_up_counts_and_can_be_interrupted(tmp_path, monkeypatch):
+    """EFG's discretization, built before any method runs, counts in EFG's set-up time
+    and compiled kernels; a signal during it ends the run (exit 1) with nothing written.
+    A finished run with checkpoint_every = 0 writes no checkpoint."""
+    import compare.run as run
+    from foamfe.case import build_mesh, load_case
+
+    case = load_case(CASE, ["mesh.divisions=[2, 4]", "output.checkpoint_every=0"])
+    mesh = build_mesh(case)
+    disc, seconds, compiled = run.prebuild(case, mesh, "efg")
+    summary = run.run_method(case, "efg", mesh, tmp_path / "a", quiet=True,
+                             prebuilt=(disc, seconds + 100.0, compiled + 7))
+    assert summary["status"] == "finished" and summary["kernels_compiled"] >= 7
+    assert summary["time_split"]["setup"] >= 100.0 and summary["wall_time"] >= 100.0
+    assert not (tmp_path / "a" / "efg" / "checkpoint.npz").exists()
+
+    def interrupted(*args):
+        raise KeyboardInterrupt
+    monkeypatch.setattr(run, "build_discretization", interrupted)
+    assert run.run_case(case, out=tmp_path / "b", quiet=True) == 1
+    assert not (tmp_path / "b").exists()
+
+
 def test_a_linear_solver_this_machine_lacks_is_invalid_input(tmp_path, capsys, monkeypatch):
     import foamfe.linsolve
     from compare import cli

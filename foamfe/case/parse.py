@@ -220,10 +220,6 @@ def _mesh(ctx: Context, raw: Any, geometry: m.Geometry) -> m.MeshSpec:
         what = "both size and divisions given" if spec.size is not None else \
             "neither size nor divisions given"
         raise ctx.fail("mesh.size", what, "exactly one of size (mm > 0) or divisions [nr, nz]")
-    if spec.size is not None and spec.size > max(geometry.width, geometry.height):
-        nr, nz = spec.resolve(geometry)
-        log.warning("%s: mesh.size = %g mm exceeds the body (%g x %g mm): %d x %d cells",
-                    ctx.file, spec.size, geometry.width, geometry.height, nr, nz)
     dofs = spec.estimated_dofs(geometry)
     if dofs > spec.max_dofs:
         field = "mesh.size" if spec.size is not None else "mesh.divisions"
