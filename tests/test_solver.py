@@ -219,7 +219,7 @@ def test_first_step_starts_from_the_tangent_predictor(method):
     ez = u[X[:, 1] > 0, 1] / X[X[:, 1] > 0, 1]
     er = u[X[:, 0] > 0, 0] / X[X[:, 0] > 0, 0]
     assert ez.mean() < -0.04 and er.mean() > 0
-    # measured 3e-14 (FEM) and 2.6e-4 (EFG: the level of its VCI patch test, 1.1e-5 in u)
+    # measured 3e-14 (FEM) and 2.6e-4 (EFG: the level of its VCI patch test, 9.8e-6 in u)
     spread = 1e-12 if method == "fem" else 1e-3
     assert np.ptp(ez) <= spread * abs(ez.mean()) and np.ptp(er) <= spread * er.mean()
     assert solver.run()[0] == "finished"

@@ -319,7 +319,7 @@ def lame_rates():
     "discretization alone (u_z dropped, linear elasticity), 64 times the volume points "
     "with 3 per edge do not converge (4.3e-4 on 16x4), 7 per cell with 12 per edge "
     "reach 2.0e-5 on 32x8, 63 per cell with 12 per edge the optimal rate (tests "
-    "below: the full solver 2.49, 2.36, 2.96, within 1.13 times FEM's error). "
+    "below: the full solver 2.49, 2.35, 2.96, within 1.13 times FEM's error). "
     "Prescribing u_r at the inner wall instead of the pressure, which removes the "
     "edge integral, gave rates 2.08, 1.54, 2.28 with VCI order 2. The default keeps "
     "the FEM's points: the comparison on identical points, at a ninth of the cost"))
@@ -426,7 +426,7 @@ def test_lame_discretization_reaches_the_optimal_l2_rate_with_refined_integratio
 def test_lame_full_solver_with_refined_integration_reaches_the_optimal_rate():
     """The whole EFG solver (finite strain, odd part in the load, u_z = 0 on top and
     bottom by the augmented Lagrangian) with the refined integration: L2 = 1.06e-4,
-    1.88e-5, 3.67e-6, 4.71e-7 on 4x1 ... 32x8 (rates 2.49, 2.36, 2.96; 5.89e-8 on
+    1.88e-5, 3.67e-6, 4.71e-7 on 4x1 ... 32x8 (rates 2.49, 2.35, 2.96; 5.89e-8 on
     64x16: rate 3.00), as accurate as FEM on the same nodes (3.25e-6 on 16x4, 4.16e-7
     on 32x8: EFG/FEM 1.13 on both; the default integration: 84 on 16x4). Asserted:
     the last rate >= 2.5 (issue #4's target) and EFG within 1.3 times FEM's error."""
@@ -501,9 +501,9 @@ def test_too_small_support_fails_cleanly(tmp_path):
 @pytest.mark.parametrize("load", ["small", "finite"])
 def test_patch_with_variationally_consistent_integration(basis, load, monkeypatch):
     """The same patch test with the case default integration = "vci" (efg/vci.py: the
-    7-point rule with corrected test gradients). Measured: |u_h - u|/|u| = 1.1e-5 /
-    1.2e-5 (linear, small / finite), 6.4e-6 / 6.7e-6 (quadratic); |F_h - F| = 2.2e-4,
-    1.8e-4, 2.2e-4, 2.4e-4 times |H| (the plain rule: 6e-3 and 0.12). The remainder
+    7-point rule with corrected test gradients). Measured: |u_h - u|/|u| = 9.8e-6 /
+    7.8e-6 (linear, small / finite), 6.4e-6 / 8.4e-6 (quadratic); |F_h - F| = 2.4e-4,
+    1.8e-4, 2.2e-4, 2.9e-4 times |H| (the plain rule: 6e-3 and 0.12). The remainder
     comes from the point-wise multipliers of the boundary constraints."""
     import efg.discretization as ed
     monkeypatch.setattr(sys.modules[__name__], "efg_discretization",
@@ -511,5 +511,5 @@ def test_patch_with_variationally_consistent_integration(basis, load, monkeypatc
     a, d, steps = PATCH[load]
     eu, eF = _patch(basis, a, d, steps)
     assert eu <= 1e-4, f"u error {eu:.3e}"
-    # |F_h - F| against the imposed |H| (measured <= 2.4e-4; the plain rule 0.12)
+    # |F_h - F| against the imposed |H| (measured <= 2.9e-4; the plain rule 0.12)
     assert eF <= 1e-3, f"F error {eF:.3e} times |H|"

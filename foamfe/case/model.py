@@ -407,7 +407,8 @@ EFG_KEYS = {
     "vci_order": Key(AutoOr(Integer(ge=0, le=3)), "auto",
                      "order of the VCI correction monomials: auto (the basis order - 1) "
                      "or 0..3; one more gives the linear basis its optimal Lame rate and "
-                     "cuts the quadratic basis' Lame L2 error tenfold, but stalls contact"),
+                     "cuts the quadratic basis' Lame L2 error tenfold, but slows Newton in "
+                     "contact"),
 }
 
 
