@@ -70,7 +70,8 @@ def _input_error(field: str, message: str, allowed: str = ""):
 
 def _out_dir(args, case, suffix: str = "") -> Path:
     """``--out``, or ``results/<case name><suffix>``, created."""
-    return _writable(Path(args.out) if args.out else Path("results") / f"{case.case.name}{suffix}")
+    return _writable(Path(args.out) if args.out
+                     else Path("results") / f"{case.case.name}{suffix}")
 
 
 def _writable(out: Path | None, create: bool = True) -> Path | None:

@@ -567,9 +567,10 @@ def plot_run(out: Path, fields: tuple[str, ...] = PLOT_FIELDS) -> list[Path]:
     """All figures of the run directory ``out``, then metrics.json and the report.
 
     Each figure is independent: one that fails is logged (warning) and skipped (and an
-    older file of it removed), so a finished run is never lost to a plotting problem; a damaged results file is invalid
-    input (:class:`foamfe.case.CaseError`, raised). ``fields`` selects the
-    deformed-shape figures (default: :data:`PLOT_FIELDS`). Returns the paths written.
+    older file of it removed), so a finished run is never lost to a plotting problem; a
+    damaged results file is invalid input (:class:`foamfe.case.CaseError`, raised).
+    ``fields`` selects the deformed-shape figures (default: :data:`PLOT_FIELDS`).
+    Returns the paths written.
     """
     out = Path(out)
     runs = load_runs(out)
