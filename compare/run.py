@@ -141,6 +141,13 @@ def node_fields(solver) -> dict[str, np.ndarray] | None:
     return None if t_N is None else {"t_N": t_N}
 
 
+def obstacle_loads(solver) -> dict[str, float]:
+    """curve.csv's ``force_<name>``: the load on each obstacle along its motion (N, total
+    over 2 pi) when there are several; ``force`` is the first one's."""
+    terms = [t for t in solver.problem.terms if hasattr(t, "obstacle")]
+    return {f"force_{t.obstacle.name}": t.load() for t in terms} if len(terms) > 1 else {}
+
+
 def check_environment(case) -> None:
     """Raise :class:`~foamfe.case.CaseError` for a case this machine cannot run: a
     ``solver.linear_solver = "pardiso"`` without a pypardiso that loads."""
@@ -230,6 +237,7 @@ class _Recorder:
                "step": rec.step, "dt": rec.dt}
         if self.case.solver.stabilization > 0:
             row.update(viscous=rec.viscous, viscous_work=rec.viscous_work)
+        row.update(obstacle_loads(self.solver))
         self.writer.write_step(row)
         self.committed = _frozen(self.solver.checkpoint())
         self.summary.update(steps=rec.step, newton_iterations=self.solver.total_iterations)

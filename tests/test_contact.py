@@ -391,6 +391,30 @@ def test_term_rollback_restores_the_converged_response():
     np.testing.assert_array_equal(term.response.t_N, t_N)
 
 
+
+def test_the_augmentation_and_commit_belong_to_the_accepted_iterate():
+    """Newton may accept another iterate than the last one evaluated (a rejected
+    line-search trial, the best of a stagnating solve): the term's augmentation test,
+    multipliers and committed history are then those of the accepted (y, t)."""
+    from foamfe.contact.term import ContactTerm
+
+    mesh, pts = boundary_points()
+
+    def term():
+        return ContactTerm("top", Plate([0.0, 2.0], [0.0, -1.0]), pts, 100.0, 10.0, 1e-3)
+
+    y = np.zeros((pts.size, 2))
+    y[:, 1] = 0.01
+    accepted, other = term(), term()
+    accepted.evaluate(y, 0.0)
+    other.evaluate(3 * y, 0.0)     # the last evaluation was a trial elsewhere
+    assert other.augment(y, 0.0) == accepted.augment(y, 0.0)
+    np.testing.assert_array_equal(other.pair.lam, accepted.pair.lam)
+    other.commit()
+    accepted.commit()
+    assert other.load() == accepted.load() > 0
+    np.testing.assert_array_equal(other.pair.lam, accepted.pair.lam)
+
 # ------------------------------------------------------------- compiled kernel
 def _both(monkeypatch, *args, **kw):
     """contact_response compiled and with numpy, on the same arguments."""
@@ -441,3 +465,30 @@ def test_compiled_contact_equals_numpy(monkeypatch, case):
             contact_response(obs, x, t, **bad)
     with pytest.raises(ValueError, match="non-finite point positions"):
         contact_response(obs, np.full((2, 2), np.nan), t, 0.0, 1.0)
+
+
+def test_auto_tangential_penalty_follows_a_given_normal_one():
+    """penalty_tangential = 'auto' is 0.1 eps_N also when eps_N is given (README); it
+    was 0.1 of the 'auto' eps_N."""
+    from pathlib import Path
+
+    from foamfe.case import build_material, build_mesh, load_case
+    from foamfe.contact.term import contact_terms
+    from foamfe.fem import fem_discretization
+
+    src = Path(__file__).resolve().parents[1] / "cases" / "uniaxial_compression.toml"
+
+    def penalties(*sets):
+        case = load_case(src, ["mesh.size=12.5", *sets])
+        disc = fem_discretization(build_mesh(case))
+        pair = contact_terms(case, disc, build_material(case), 8.0)[0].pair
+        return np.asarray(pair.eps_N), np.asarray(pair.eps_T)
+
+    eps_N, eps_T = penalties()
+    np.testing.assert_allclose(eps_T, 0.1 * eps_N, rtol=1e-15)
+    assert np.all(eps_N != 357.0)
+    eps_N, eps_T = penalties("contact.penalty_normal=357")
+    np.testing.assert_allclose(eps_N, 357.0)
+    np.testing.assert_allclose(eps_T, 35.7, rtol=1e-15)
+    assert np.all(penalties("contact.penalty_normal=357",
+                            "contact.penalty_tangential=2")[1] == 2.0)

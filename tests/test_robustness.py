@@ -382,6 +382,28 @@ def test_the_up_front_efg_set_up_counts_and_can_be_interrupted(tmp_path, monkeyp
     assert not (tmp_path / "b").exists()
 
 
+def test_each_obstacle_has_its_load_in_the_curve(tmp_path):
+    """With several obstacles curve.csv has force_<name> of each (SPEC.md 5: the
+    reaction on each obstacle); ``force`` is the first one's."""
+    from compare import cli
+
+    case = tmp_path / "two.toml"
+    case.write_text(CASE.read_text() + """
+[[obstacle]]
+kind = "plate"
+name = "far_wall"
+point = [100.0, 0.0]
+normal = [-1.0, 0.0]
+""")
+    out = tmp_path / "r"
+    assert cli.main(["run", str(case), "--quiet", "--method", "fem", "--out", str(out),
+                     "--set", "mesh.divisions=[2, 4]", "--set", "output.fields=false"]) == 0
+    header, rows = read_curve(out / "fem" / "curve.csv")
+    top, far = header.index("force_top_plate"), header.index("force_far_wall")
+    np.testing.assert_array_equal(rows[:, top], rows[:, header.index("force")])
+    assert rows[-1, top] > 0 and np.all(rows[:, far] == 0.0)
+
+
 def test_a_linear_solver_this_machine_lacks_is_invalid_input(tmp_path, capsys, monkeypatch):
     import foamfe.linsolve
     from compare import cli

@@ -45,17 +45,24 @@ class ContactTerm:
         self.X = points.X
         self.tol_gap = tol_gap
         self.response = None   # of the last evaluation
+        self._at = None         # its (y, t)
         self._committed = None  # of the last converged step
 
     def evaluate(self, y: np.ndarray, t: float):
         p = self.pair
         self.response = contact_response(self.obstacle, self.X + y, t, p.lam, p.eps_N,
                                          p.eps_T, p.history, p.points.weight)
+        self._at = (np.array(y, copy=True), t)
         return -self.response.f, -self.response.K
 
     def augment(self, y: np.ndarray, t: float) -> bool:
         """Uzawa update until the penetration and the multiplier change are small
-        (:meth:`ContactPair.augment` of the last evaluation)."""
+        (:meth:`ContactPair.augment`) at the accepted (y, t), evaluated again if the last
+        evaluation was another iterate's (a rejected line-search trial, or a later
+        iterate than the one a stagnating Newton solve accepts), so that the test, the
+        multipliers and the committed history all belong to the accepted state."""
+        if self._at is None or self._at[1] != t or not np.array_equal(self._at[0], y):
+            self.evaluate(y, t)
         return self.pair.augment(self.response, self.tol_gap)
 
     def commit(self) -> None:
@@ -66,7 +73,7 @@ class ContactTerm:
         """Back to the last converged step, its response included (what the reaction,
         the load and the contact pressure of a stopped run report)."""
         self.pair.rollback()
-        self.response = self._committed
+        self.response, self._at = self._committed, None
 
     def reaction(self) -> np.ndarray:
         """(2,) total force the obstacle applies to the body (N, over 2*pi)."""
@@ -87,7 +94,8 @@ def contact_terms(case, disc, material, E0: float) -> list[ContactTerm]:
     """One term per obstacle, on the boundary points of every edge but the axis.
 
     'auto' penalties: :func:`foamfe.contact.auto_penalty` with E = E(rho0) and h the
-    size of the boundary facet of each point, fixed for the run. (Penalties that
+    size of the boundary facet of each point, fixed for the run; an 'auto' eps_T with a
+    given eps_N is its ratio (0.1) times that eps_N. (Penalties that
     followed the current modulus E(rho*), as SPEC.md §5 suggests, were measured and
     dropped: changing from step to step where the foam densifies, they stopped the
     extreme compression of the cone slice at 84 mm instead of 97.6 mm; CASES.md.)
@@ -97,7 +105,8 @@ def contact_terms(case, disc, material, E0: float) -> list[ContactTerm]:
     h = np.concatenate([facet_size(disc.mesh, n)[disc.boundary[n].cell] for n in names])
     eps_N, eps_T = auto_penalty(E0, h)
     co = case.contact
-    if co.penalty_normal != "auto":
+    if co.penalty_normal != "auto":   # an 'auto' eps_T keeps its ratio to the eps_N used
+        eps_T = eps_T * (float(co.penalty_normal) / eps_N)
         eps_N = np.full_like(h, float(co.penalty_normal))
     if co.penalty_tangential != "auto":
         eps_T = np.full_like(h, float(co.penalty_tangential))
