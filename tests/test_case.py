@@ -194,7 +194,7 @@ def test_material_ranges_and_k():
     base = MINIMAL + "[material]\n"
     for line, field in [("sigma_c0 = 0.13", "material.sigma_c0"),   # k = 3.2
                         ("nu = 0.5", "material.nu"), ("nu_p = -1", "material.nu_p"),
-                        ("rho_rel = 1.2", "material.rho_rel"), ("k_t = 1.0", "material.k_t"),
+                        ("rho_rel = 1.2", "material.rho_rel"), ("k_t = -0.1", "material.k_t"),
                         ("p_c_min_fraction = 0", "material.p_c_min_fraction"),
                         ("relaxation_time = -1e-3", "material.relaxation_time"),
                         ("substep_size = -0.01", "material.substep_size"),
@@ -203,6 +203,7 @@ def test_material_ranges_and_k():
                         ('model = "elastic"', "material.model"), ("gamma = -1", "material.gamma")]:
         assert error_of(base + line + "\n").field == field, line
     assert parse_case(base + "nu_p = 0.5\nsigma_c0 = 0.12\n").material.k == pytest.approx(0.12 / 0.04047)
+    assert parse_case(base + "k_t = 1.5\n").material.k_t == 1.5   # SPEC: any k_t >= 0
 
 
 def test_elastic_model_rejects_plastic_keys():
