@@ -147,7 +147,9 @@ MATERIAL_KEYS = {
     "p_c0": Key(POS, 0.040470, "initial hydrostatic compressive yield stress (MPa); "
                                "0 < k = sigma_c0/p_c0 < 3"),
     "k_t": Key(Number(ge=0.0), 0.10, "p_t / p_c0, hydrostatic tensile strength ratio "
-                                     "(any k_t >= 0, SPEC.md)"),
+                                     "(any k_t >= 0, SPEC.md; with 0 a plastic trial "
+                                     "state at p <= 0 has no return, the apex tau = 0 "
+                                     "is not implemented, and fails the step)"),
     "p_c_min_fraction": Key(Number(gt=0.0, lt=1.0), 0.05, "floor p_c >= fraction * p_c0"),
     "relaxation_time": Key(Number(ge=0.0), 0.0,
                            "Duvaut-Lions relaxation time eta, in units of the load history "
