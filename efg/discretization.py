@@ -217,7 +217,8 @@ def _stability_error(failures: list[tuple[str, np.ndarray, np.ndarray, np.ndarra
                f"line or conic)")
     if any(s is None for s in needs):
         fix = (f"no support_factor up to 4 gives cond(A) <= {max_condition:.3g} here: "
-               f"raise max_condition")
+               f"change the mesh near this point (from Python, efg_discretization's "
+               f"max_condition may be raised; it is not a case key)")
     else:
         fix = f"raise support_factor to at least {max(needs):.2f}"
     if basis == "quadratic":

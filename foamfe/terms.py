@@ -37,8 +37,10 @@ class ConstraintTerm:
     :math:`\\max |c| \\le` ``tol``. Uzawa contracts the violation by
     :math:`1/(1 + \\varepsilon s_i)` per update in each mode i of the constraint's
     compliance: where an update gains less than a factor 4, epsilon is raised tenfold
-    (Bertsekas' rule), up to ``PENALTY_GROWTH_MAX`` times its initial value, and kept for
-    the rest of the run. The weights are positive on the axis too
+    (Bertsekas' rule), up to ``PENALTY_GROWTH_MAX`` times its initial value, a given
+    penalty included, and kept for the rest of the run once its step converges (a failed
+    attempt's raise is rolled back with its multipliers, so a restart from the last
+    checkpoint takes the same path). The weights are positive on the axis too
     (:math:`w_p = 2\\pi\\,\\max(R_p, \\ell)\\, ds`), so a constraint at R = 0 is enforced.
 
     Parameters
@@ -61,7 +63,7 @@ class ConstraintTerm:
         self.weight = w
         self.mask = mask.astype(float)
         self.values = values * self.mask
-        self.penalty = float(penalty)
+        self.penalty = self.penalty_committed = float(penalty)
         self.penalty_limit = self.PENALTY_GROWTH_MAX * self.penalty
         self.tol = tol
         self.lam = np.zeros_like(self.mask)
@@ -96,10 +98,12 @@ class ConstraintTerm:
 
     def commit(self) -> None:
         self.lam_committed = self.lam.copy()
+        self.penalty_committed = self.penalty
         self._last_violation = np.inf
 
     def rollback(self) -> None:
         self.lam = self.lam_committed.copy()
+        self.penalty = self.penalty_committed
         self._last_violation = np.inf
 
     def reaction(self) -> np.ndarray:
@@ -107,13 +111,13 @@ class ConstraintTerm:
         return self._force
 
     def checkpoint(self) -> dict:
-        return {"lam": self.lam_committed, "penalty": np.array(self.penalty)}
+        return {"lam": self.lam_committed, "penalty": np.array(self.penalty_committed)}
 
     def restore(self, data: dict) -> None:
         self.lam_committed = data["lam"].copy()
         self.lam = data["lam"].copy()
         if "penalty" in data:     # checkpoints before the adaptive penalty have none
-            self.penalty = float(data["penalty"])
+            self.penalty = self.penalty_committed = float(data["penalty"])
 
 
 class PressureTerm:

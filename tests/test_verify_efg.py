@@ -282,6 +282,27 @@ def test_uzawa_raises_a_slow_penalty():
             assert term.penalty <= term.penalty_limit
 
 
+def test_a_failed_attempts_penalty_raise_is_rolled_back():
+    """Bertsekas' raise of the EBC penalty is kept once its step converges; a failed
+    attempt's raise goes back with its multipliers (else a restart from the checkpoint,
+    which holds the committed penalty, would take another path)."""
+    from foamfe.terms import edge_lengths
+
+    mesh = cylinder(1.0, 2.0, 2, 2)
+    pts = efg_discretization(mesh, "linear", 1.5).boundary["bottom"]
+    term = ConstraintTerm("bc", pts, np.ones((pts.size, 2), bool), np.zeros((pts.size, 2)),
+                          10.0, edge_lengths(mesh, "bottom", pts.group), 0.5, 1e-9)
+    y = np.full((pts.size, 2), 1e-3)          # a violation no update reduces: y is fixed
+    assert not term.augment(y, 1.0) and not term.augment(y, 1.0)
+    assert term.penalty == 100.0 and term.checkpoint()["penalty"] == 10.0
+    term.rollback()                            # the attempt failed
+    assert term.penalty == 10.0 and np.all(term.lam == 0.0)
+    term.augment(y, 1.0), term.augment(y, 1.0)
+    term.commit()                              # the step converged with the raise
+    term.rollback()
+    assert term.penalty == 100.0 and term.checkpoint()["penalty"] == 100.0
+
+
 def test_lame_wall_displacement_coarse():
     """u_r at both walls within 1 % on the coarse 8 x 2 mesh (measured 0.05 % inner,
     0.07 % outer)."""
