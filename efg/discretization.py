@@ -246,8 +246,9 @@ def efg_discretization(mesh: Mesh6, basis: str = "quadratic", support_factor: fl
     weight : "quartic" (default) or "cubic" spline.
     max_condition : largest accepted 1-norm condition number of the scaled A(x).
     return_info : also return an :class:`EFGInfo` with counts and condition numbers.
-    integration : "gauss" (plain 7-point rule) or "vci" (the same points with
-        variationally consistent test gradients, :mod:`efg.vci`: passes the patch test).
+    integration : "gauss" (plain 7-point rule, SPEC.md's; the default here) or "vci"
+        (the same points with variationally consistent test gradients, :mod:`efg.vci`:
+        passes the patch test; the case files' default, ``[efg] integration``).
     vci_order : degree of the VCI correction monomials; default :data:`VCI_ORDER` of
         the basis.
     cell_points : volume points per background cell, 7 s^2: the 7-point rule on each of
