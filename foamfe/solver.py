@@ -227,12 +227,13 @@ class Solver:
         """
         with self._timed("kinematics"):
             F = self.volume.apply(u)
-            J = (F[:, 0] * F[:, 3] - F[:, 1] * F[:, 2]) * F[:, 4]
-        if not np.all(J > 0):
-            i = int(np.argmin(J))
+            # each factor of J = det_RZ(F) F_thth: their product is > 0 when both are < 0
+            factor = np.minimum(F[:, 0] * F[:, 3] - F[:, 1] * F[:, 2], F[:, 4])
+        if not np.all(factor > 0):
+            i = int(np.argmin(factor))
             pts = self.problem.disc.volume
-            raise StepFailed(f"inverted cell: J = {J[i]:.3g} <= 0 at point {i} "
-                             f"(R = {pts.R[i]:.4g}, Z = {pts.Z[i]:.4g})", pts.X[i])
+            raise StepFailed(f"inverted cell: det_RZ(F) or F_thth = {factor[i]:.3g} <= 0 at "
+                             f"point {i} (R = {pts.R[i]:.4g}, Z = {pts.Z[i]:.4g})", pts.X[i])
         dt = t - self.t if dt is None else dt
         with self._timed("material"):
             upd = self.problem.material.update(F, self.state, tangent=True, dt=dt,
@@ -418,12 +419,12 @@ class Solver:
     def _try_step(self, t_new: float, dt: float):
         p = self.problem
         u = self.u.copy()
+        self._guess = self.multiplier   # not a failed attempt's, also in the predictor
         if self.dt_last > 0:
             u += self.du_last * (dt / self.dt_last)  # linear predictor
         else:
             u = self._tangent_predictor(t_new)
         u[p.fixed_dofs] = t_new * p.fixed_values
-        self._guess = self.multiplier
         if self.multiplier is not None and self.dt_last > 0:  # as the predictor scales du
             self._guess = self.multiplier * (dt / self.dt_last)
         iterations = 0

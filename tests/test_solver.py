@@ -286,3 +286,15 @@ def test_a_material_state_with_more_fields_survives_copies_and_checkpoints():
     fresh.restore(solver.checkpoint())
     assert type(fresh.state) is CountedState
     np.testing.assert_array_equal(fresh.state.count, solver.state.count)
+
+
+def test_an_inversion_of_both_factors_of_J_is_an_inverted_cell():
+    """u_r = -3 R with u_z = 0: det_RZ(F) = F_thth = -2, so J = +4 > 0, yet every cell
+    is inverted; the solver says so (it was left to the material's failure)."""
+    from foamfe.solver import StepFailed
+
+    solver = _solver(4, "solver.tol=1e-9")
+    u = np.zeros(solver.ndofs)
+    u[0::2] = -3.0 * solver.problem.disc.mesh.nodes[:, 0]
+    with pytest.raises(StepFailed, match="inverted cell"):
+        solver._evaluate(u, 0.1)

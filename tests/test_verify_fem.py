@@ -21,6 +21,7 @@ from foamfe.geometry import Mesh6, cylinder, tube
 from foamfe.material.analytic import uniaxial_stress_solution
 from foamfe.problem import build_problem, solver_settings
 from foamfe.solver import Problem, Solver, SolverSettings
+from foamfe.terms import PressureTerm
 
 VERIFY = Path(__file__).resolve().parents[1] / "cases" / "verify"
 IDENTITY_F = np.array([1.0, 0.0, 0.0, 1.0, 1.0])
@@ -356,6 +357,28 @@ def test_global_tangent_matches_finite_differences(substeps):
     fd = (Rp - Rm)[free] / (2 * h)
     Kv = (K @ v)[free]
     assert np.linalg.norm(fd - Kv) <= 1e-6 * np.linalg.norm(Kv)
+
+
+def test_follower_pressure_stiffness_matches_finite_differences():
+    """The pressure term alone, assembled (its residual and its non-symmetric follower
+    stiffness), against central differences along a random direction at a deformed
+    state: the part of the tangent that the whole-problem check above does not have."""
+    case = load_case(VERIFY / "lame_tube.toml")
+    disc = fem_discretization(build_mesh(case))
+    solver = Solver(build_problem(case, disc, build_material(case)), solver_settings(case))
+    term = next(t for t in solver.problem.terms if isinstance(t, PressureTerm))
+    rng = np.random.default_rng(1)
+    u, v = 0.05 * rng.standard_normal(disc.ndofs), rng.standard_normal(disc.ndofs)
+
+    def residual(w):
+        return solver.assembly.vector({term.name: term.evaluate(term.operator.apply(w), 1.0)[0]})
+
+    K = solver.assembly.matrix({term.name: term.evaluate(term.operator.apply(u), 1.0)[1]})
+    h = 1e-6
+    fd = (residual(u + h * v) - residual(u - h * v)) / (2 * h)
+    Kv = K @ v
+    assert np.linalg.norm(Kv) > 0 and abs(K - K.T).max() > 1e-3 * abs(K).max()
+    assert np.linalg.norm(fd - Kv) <= 1e-8 * np.linalg.norm(Kv)
 
 
 def test_nodal_contact_traction_is_uniform_under_a_frictionless_plate():
